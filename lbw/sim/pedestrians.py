@@ -1,0 +1,173 @@
+"""Pedestrians: walk the sidewalk rings, cross at crosswalks on their light, a few cross elsewhere.
+
+Each pedestrian is on a closed sidewalk ring (walking or waiting at a crossing) or on a crossing.
+Walking is vectorised; decisions happen only when someone reaches a crossing's end (rare).
+Crosswalks open for pedestrians while their approach's vehicle light is red; unsignalled and
+mid-block crossings need a gap: no vehicle within ``gap_radius`` of the crossing.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from lbw.sim.lights import LightState
+from lbw.sim.town import Town
+
+
+class PedMode(enum.IntEnum):
+    WALK = 0
+    WAIT = 1
+    CROSS = 2
+
+
+@dataclass(frozen=True)
+class PedestrianConfig:
+    speed_range: tuple[float, float] = (1.0, 1.6)  # [m/s]
+    cross_probability: float = 0.5  # at each marked crosswalk end
+    jaywalker_fraction: float = 0.1  # these also use unmarked mid-block crossings
+    jaywalk_probability: float = 0.5
+    gap_radius: float = 25.0  # [m] free of vehicles before crossing without a light
+    signal_gap_radius: float = 8.0  # [m] even on their light, no vehicle this close
+    radius: float = 0.3  # [m] body radius
+
+
+class Pedestrians:
+    """Vectorised pedestrian state. ``xy`` ``(P, 2)`` [m] and ``yaw`` ``(P,)`` are updated by
+    :meth:`step`."""
+
+    def __init__(self, town: Town, count: int, config: PedestrianConfig, rng: np.random.Generator):
+        self.town, self.config, self.rng = town, config, rng
+        rings = town.sidewalk_rings
+        self.ring_n = np.array([len(r) for r in rings], np.int64)
+        self.ring_offset = np.concatenate([[0], np.cumsum(self.ring_n)[:-1]]).astype(np.int64)
+        self.ring_len = np.array([np.linalg.norm(r - np.roll(r, -1, axis=0), axis=1).sum() for r in rings])
+        self.ring_step = self.ring_len / np.maximum(self.ring_n, 1)  # [m] between ring points
+        self.ring_pts = np.vstack(rings) if rings else np.zeros((0, 2))
+        # crossing ends per ring, sorted by s: (s, crossing id, which end)
+        self.ends: list[np.ndarray] = []
+        for k in range(len(rings)):
+            rows = [(c.ring_s[e], c.id, e) for c in town.crossings for e in (0, 1) if c.rings[e] == k]
+            self.ends.append(np.array(sorted(rows), dtype=np.float64).reshape(-1, 3))
+        n = count if rings else 0
+        weights = self.ring_len / self.ring_len.sum() if rings else None
+        self.ring = rng.choice(len(rings), size=n, p=weights) if n else np.zeros(0, np.int64)
+        self.s = rng.uniform(0, 1, n) * self.ring_len[self.ring] if n else np.zeros(0)
+        self.dir = rng.choice([-1.0, 1.0], size=n)
+        self.speed = rng.uniform(*config.speed_range, n)
+        self.jaywalker = rng.uniform(size=n) < config.jaywalker_fraction
+        self.mode = np.zeros(n, np.int8)
+        self.crossing = np.full(n, -1, np.int64)
+        self.cross_t = np.zeros(n)  # [m] along the crossing
+        self.cross_from = np.zeros(n, np.int64)  # which end of the crossing they started from
+        self.target = np.zeros(n)  # s of the next crossing end in the walking direction
+        self.xy = np.zeros((n, 2))
+        self.yaw = np.zeros(n)
+        for i in range(n):
+            self._retarget(i)
+        self._update_xy(np.ones(n, bool))
+
+    @property
+    def count(self) -> int:
+        return len(self.s)
+
+    def _retarget(self, i: int) -> None:
+        """Set the next crossing end ahead of pedestrian ``i`` on its ring (or a full lap)."""
+        ends = self.ends[self.ring[i]]
+        length = self.ring_len[self.ring[i]]
+        s = self.s[i]
+        if len(ends) == 0:
+            self.target[i] = s + self.dir[i] * length
+            return
+        if self.dir[i] > 0:
+            k = np.searchsorted(ends[:, 0], s + 0.6, side="left")
+            self.target[i] = ends[k, 0] if k < len(ends) else ends[0, 0] + length
+        else:
+            k = np.searchsorted(ends[:, 0], s - 0.6, side="right") - 1
+            self.target[i] = ends[k, 0] if k >= 0 else ends[-1, 0] - length
+
+    def _ring_xy(self, ring: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = self.ring_n[ring]
+        u = (s % self.ring_len[ring]) / self.ring_step[ring]
+        i0 = np.floor(u).astype(np.int64) % n
+        i1 = (i0 + 1) % n
+        f = (u - np.floor(u))[:, None]
+        a = self.ring_pts[self.ring_offset[ring] + i0]
+        b = self.ring_pts[self.ring_offset[ring] + i1]
+        d = b - a
+        return a + f * d, np.arctan2(d[:, 1], d[:, 0])
+
+    def _update_xy(self, on_ring: np.ndarray) -> None:
+        idx = np.nonzero(on_ring)[0]
+        if idx.size:
+            xy, yaw = self._ring_xy(self.ring[idx], self.s[idx])
+            self.xy[idx] = xy
+            self.yaw[idx] = np.where(self.dir[idx] > 0, yaw, yaw + np.pi)
+
+    def step(self, dt: float, light_states: np.ndarray, vehicle_xy: np.ndarray) -> None:
+        if self.count == 0:
+            return
+        walking = self.mode == PedMode.WALK
+        self.s = np.where(walking, self.s + self.dir * self.speed * dt, self.s)
+        arrived = walking & ((self.s - self.target) * self.dir >= 0)
+        for i in np.nonzero(arrived)[0]:
+            self._arrive(int(i))
+        for i in np.nonzero(self.mode == PedMode.WAIT)[0]:
+            self._maybe_start_crossing(int(i), light_states, vehicle_xy)
+        crossing = self.mode == PedMode.CROSS
+        if crossing.any():
+            idx = np.nonzero(crossing)[0]
+            self.cross_t[idx] += self.speed[idx] * dt
+            pts = np.stack([self.town.crossings[c].points for c in self.crossing[idx]])  # (k, 2, 2)
+            start = pts[np.arange(len(idx)), self.cross_from[idx]]
+            end = pts[np.arange(len(idx)), 1 - self.cross_from[idx]]
+            d = end - start
+            length = np.linalg.norm(d, axis=1)
+            f = np.clip(self.cross_t[idx] / np.maximum(length, 1e-6), 0, 1)[:, None]
+            self.xy[idx] = start + f * d
+            self.yaw[idx] = np.arctan2(d[:, 1], d[:, 0])
+            for k in np.nonzero(f[:, 0] >= 1.0)[0]:
+                self._finish_crossing(int(idx[k]))
+        self._update_xy(self.mode != PedMode.CROSS)
+
+    def _arrive(self, i: int) -> None:
+        ring = self.ring[i]
+        length = self.ring_len[ring]
+        self.s[i] = self.target[i] % length
+        ends = self.ends[ring]
+        if len(ends) == 0:
+            self._retarget(i)
+            return
+        k = int(np.argmin(np.abs((ends[:, 0] - self.s[i] + length / 2) % length - length / 2)))
+        crossing = self.town.crossings[int(ends[k, 1])]
+        p = self.config.cross_probability if crossing.marked else (self.config.jaywalk_probability if self.jaywalker[i] else 0.0)
+        if self.rng.uniform() < p:
+            self.mode[i] = PedMode.WAIT
+            self.crossing[i] = crossing.id
+            self.cross_from[i] = int(ends[k, 2])
+        else:
+            self._retarget(i)
+
+    def _maybe_start_crossing(self, i: int, light_states: np.ndarray, vehicle_xy: np.ndarray) -> None:
+        crossing = self.town.crossings[self.crossing[i]]
+        mid = crossing.points.mean(axis=0)
+        near = np.linalg.norm(vehicle_xy - mid, axis=1) if len(vehicle_xy) else np.zeros(0)
+        if crossing.light_group >= 0:
+            ok = light_states[crossing.light_group] == LightState.RED and not np.any(near < self.config.signal_gap_radius)
+        else:
+            ok = not np.any(near < self.config.gap_radius)
+        if ok:
+            self.mode[i] = PedMode.CROSS
+            self.cross_t[i] = 0.0
+
+    def _finish_crossing(self, i: int) -> None:
+        crossing = self.town.crossings[self.crossing[i]]
+        end = 1 - self.cross_from[i]
+        self.ring[i] = crossing.rings[end]
+        self.s[i] = crossing.ring_s[end]
+        self.dir[i] = self.rng.choice([-1.0, 1.0])
+        self.mode[i] = PedMode.WALK
+        self.crossing[i] = -1
+        self._retarget(i)

@@ -1,0 +1,103 @@
+"""Every vehicle's route in one padded table, so look-ahead is array indexing over vehicles.
+
+Row ``i`` holds vehicle ``i``'s route points (``ROUTE_SPACING`` apart) from where it was last
+rebased; ``progress[i]`` is its position along that row in points (fractional). Background
+routes grow at the end (a new random goal) and drop their driven prefix when the row fills.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lbw.sim.planner import Route
+
+CAPACITY = 1536  # route points per vehicle row
+
+
+class RouteTable:
+    def __init__(self, n: int, capacity: int = CAPACITY):
+        self.capacity = capacity
+        self.xy = np.zeros((n, capacity, 2))
+        self.yaw = np.zeros((n, capacity))
+        self.curvature = np.zeros((n, capacity))
+        self.command = np.zeros((n, capacity), np.int8)
+        self.stop_group = np.full((n, capacity), -1, np.int32)
+        self.yield_zone = np.full((n, capacity), -1, np.int32)
+        self.junction = np.zeros((n, capacity), bool)
+        self.lane = np.zeros((n, capacity), np.int32)
+        self.size = np.zeros(n, np.int64)  # valid points per row
+        self.progress = np.zeros(n)  # [points]
+        self.last_lane = np.zeros(n, np.int64)  # lane id at the row's end (to extend from)
+
+    def set(self, i: int, route: Route, progress: float = 0.0) -> None:
+        n = min(len(route), self.capacity)
+        self._write(i, 0, route, n)
+        self.size[i] = n
+        self.progress[i] = progress
+        self.last_lane[i] = route.lanes[-1]
+
+    def extend(self, i: int, route: Route) -> None:
+        """Append ``route`` (which starts where row ``i`` ends) to row ``i``."""
+        start = int(self.size[i]) - 1  # the shared point is overwritten
+        need = start + len(route)
+        if need > self.capacity:
+            drop = max(int(self.progress[i]) - 4, 0)
+            self._shift(i, drop)
+            start -= drop
+        n = min(len(route), self.capacity - start)
+        self._write(i, start, route, n)
+        self.size[i] = start + n
+        self.last_lane[i] = route.lanes[-1]
+
+    def _write(self, i: int, at: int, route: Route, n: int) -> None:
+        sl = slice(at, at + n)
+        self.xy[i, sl] = route.xy[:n]
+        self.yaw[i, sl] = route.yaw[:n]
+        self.curvature[i, sl] = route.curvature[:n]
+        self.command[i, sl] = route.command[:n]
+        self.stop_group[i, sl] = route.stop_group[:n]
+        self.yield_zone[i, sl] = route.yield_zone[:n]
+        self.junction[i, sl] = route.junction[:n]
+        self.lane[i, sl] = route.lane[:n]
+
+    def _shift(self, i: int, drop: int) -> None:
+        if drop <= 0:
+            return
+        m = int(self.size[i]) - drop
+        for arr in (self.xy, self.yaw, self.curvature, self.command, self.stop_group, self.yield_zone, self.junction, self.lane):
+            arr[i, :m] = arr[i, drop : drop + m].copy()
+        self.size[i] = m
+        self.progress[i] -= drop
+
+    def remaining(self) -> np.ndarray:
+        """Route left ahead of each vehicle [points]."""
+        return self.size - 1 - self.progress
+
+    def window(self, rows: np.ndarray, ahead: int) -> tuple[np.ndarray, np.ndarray]:
+        """Index arrays ``(len(rows), ahead)`` of the next route points from each row's progress
+        (clipped to the row's last point), and the fractional part of the progress."""
+        base = np.floor(self.progress[rows]).astype(np.int64)
+        idx = base[:, None] + np.arange(ahead)[None, :]
+        idx = np.minimum(idx, (self.size[rows] - 1)[:, None])
+        return idx, self.progress[rows] - base
+
+    def update_progress(self, rows: np.ndarray, xy: np.ndarray, back: int = 2, ahead: int = 8) -> np.ndarray:
+        """Project each vehicle's position onto its route near its last progress; returns the
+        lateral distance [m] to the route."""
+        base = np.floor(self.progress[rows]).astype(np.int64)
+        idx = base[:, None] + np.arange(-back, ahead)[None, :]
+        last = (self.size[rows] - 1)[:, None]
+        idx = np.clip(idx, 0, last)
+        a = self.xy[rows[:, None], idx]  # (k, W, 2)
+        nxt = np.minimum(idx + 1, last)
+        b = self.xy[rows[:, None], nxt]
+        ab = b - a
+        denom = np.maximum((ab * ab).sum(-1), 1e-12)
+        t = np.clip(((xy[:, None, :] - a) * ab).sum(-1) / denom, 0.0, 1.0)
+        proj = a + t[..., None] * ab
+        dist = np.linalg.norm(xy[:, None, :] - proj, axis=-1)
+        k = np.argmin(dist, axis=1)
+        r = np.arange(len(rows))
+        new = idx[r, k] + np.where(nxt[r, k] > idx[r, k], t[r, k], 0.0)
+        self.progress[rows] = np.maximum(new, self.progress[rows] - back)
+        return dist[r, k]

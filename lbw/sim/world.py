@@ -1,0 +1,356 @@
+"""The world: town + vehicles + pedestrians + lights, stepped at dt = 0.1 s.
+
+Vehicle 0 is the ego when the world has one (``ego_route`` given); it is driven by the caller's
+controls or, without them, by the expert. Every other vehicle is background traffic driven by the
+expert on random routes that grow as it drives. Collision detection uses a pymunk space of sensor
+shapes (vehicles, pedestrians, buildings, light poles) with the default bounding-box tree, which is
+exact for queries on kinematic shapes (``use_spatial_hash`` missed them).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+import pymunk
+import pymunk.batch as pmb
+
+from lbw.geometry import box_corners, segments_intersect, wrap_angle
+from lbw.sim.expert import ExpertConfig, ExpertInputs, expert_controls
+from lbw.sim.lights import LightConfig, TrafficLights
+from lbw.sim.pedestrians import PedestrianConfig, Pedestrians
+from lbw.sim.planner import NoRouteError, Route, RouteAnchor, build_route, plan_lanes
+from lbw.sim.routes_table import RouteTable
+from lbw.sim.town import LaneKind, Town, load_town
+from lbw.sim.vehicles import VehicleParams, step_bicycle
+
+DT = 0.1  # [s] world step
+
+
+class Traffic(enum.StrEnum):
+    EMPTY = "empty"
+    REGULAR = "regular"
+    DENSE = "dense"
+
+
+# (vehicles, pedestrians) besides the ego, as NoCrash (PROTOCOL.md)
+TRAFFIC_COUNTS: dict[str, dict[Traffic, tuple[int, int]]] = {
+    "Town01": {Traffic.EMPTY: (0, 0), Traffic.REGULAR: (20, 50), Traffic.DENSE: (100, 250)},
+    "Town02": {Traffic.EMPTY: (0, 0), Traffic.REGULAR: (15, 50), Traffic.DENSE: (70, 150)},
+    "Town03": {Traffic.EMPTY: (0, 0), Traffic.REGULAR: (30, 80), Traffic.DENSE: (120, 250)},
+}
+
+
+def traffic_counts(town: str, traffic: Traffic | str) -> tuple[int, int]:
+    """Background (vehicles, pedestrians) for a town and traffic condition; towns without an entry
+    scale Town01's counts by area."""
+    traffic = Traffic(traffic)
+    if town in TRAFFIC_COUNTS:
+        return TRAFFIC_COUNTS[town][traffic]
+    return TRAFFIC_COUNTS["Town01"][traffic]
+
+
+class EventType(enum.StrEnum):
+    COLLISION_VEHICLE = "collision_vehicle"
+    COLLISION_PEDESTRIAN = "collision_pedestrian"
+    COLLISION_STATIC = "collision_static"
+    OFF_ROAD = "off_road"
+    OPPOSITE_LANE = "opposite_lane"
+    RED_LIGHT = "red_light"
+    GOAL_REACHED = "goal_reached"
+
+
+@dataclass(frozen=True)
+class Event:
+    type: EventType
+    agent: int  # vehicle index
+    counterpart: int = -1  # other vehicle / pedestrian index / building index, -1 if none
+    step: int = 0
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    town: str = "Town01"
+    traffic: Traffic = Traffic.REGULAR
+    seed: int = 0
+    num_vehicles: int | None = None  # override the traffic table
+    num_pedestrians: int | None = None
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    lights: LightConfig = field(default_factory=LightConfig)
+    pedestrians: PedestrianConfig = field(default_factory=PedestrianConfig)
+    stuck_after: float = 60.0  # [s] a background vehicle stopped this long (not at a red) respawns
+    goal_radius: float = 5.0  # [m]
+
+
+CT_VEHICLE, CT_PEDESTRIAN, CT_STATIC = 1, 2, 3
+SPAWN_SPACING = 12.0  # [m] between spawned vehicles
+EXTEND_BELOW = 120  # [route points] background routes grow when less is left
+
+
+class World:
+    """A running simulation. Arrays are live views, updated in place by :meth:`step`:
+    ``pose`` ``(N, 3)`` [m, m, rad], ``speed`` ``(N,)`` [m/s], ``control`` ``(N, 3)``,
+    ``peds.xy`` ``(P, 2)``; ``light_states`` ``(G,)``; ``t`` [s]."""
+
+    def __init__(self, config: WorldConfig, ego_route: Route | None = None, town: Town | None = None):
+        self.config = config
+        self.town = town if town is not None else load_town(config.town)
+        self.rng = np.random.default_rng(config.seed)
+        nb, npd = traffic_counts(self.town.name, config.traffic)
+        nb = config.num_vehicles if config.num_vehicles is not None else nb
+        npd = config.num_pedestrians if config.num_pedestrians is not None else npd
+        self.has_ego = ego_route is not None
+        self.ego_route = ego_route
+        n = nb + int(self.has_ego)
+        self.n = n
+        vp = config.vehicle
+        self.pose = np.zeros((n, 3))
+        self.speed = np.zeros(n)
+        self.control = np.zeros((n, 3))
+        self.routes = RouteTable(n)
+        self.stopped_for = np.zeros(n)
+        self.t = 0.0
+        self.step_count = 0
+        self.respawns = 0
+        self.lights = TrafficLights(self.town, config.lights, self.rng)
+        self.light_states = self.lights.states(0.0)
+        self._road_lanes = [lane.id for lane in self.town.lanes if lane.kind == LaneKind.ROAD]
+        if self.has_ego:
+            assert ego_route is not None
+            self.routes.set(0, ego_route)
+            self.pose[0] = (*ego_route.xy[0], ego_route.yaw[0])
+        self._spawn_background(range(int(self.has_ego), n))
+        self.peds = Pedestrians(self.town, npd, config.pedestrians, self.rng)
+        zones = [z for z in self.town.yield_zones]
+        self._zone_pts = np.vstack(zones) if zones and sum(len(z) for z in zones) else np.zeros((0, 2))
+        self._zone_id = np.concatenate([np.full(len(z), k) for k, z in enumerate(zones)]) if zones else np.zeros(0, np.int64)
+        self._build_space(vp)
+        self.events: list[Event] = []
+        self._pending: list[Event] = []
+        self.ego_prev_front = self._front(0) if self.has_ego else None
+
+    # -- set-up ----------------------------------------------------------------------------------
+    def _spawn_slots(self) -> list[tuple[int, float]]:
+        slots = []
+        for lid in self._road_lanes:
+            lane = self.town.lanes[lid]
+            for s in np.arange(6.0, lane.length - 6.0, SPAWN_SPACING):
+                slots.append((lid, float(s)))
+        return slots
+
+    def _spawn_background(self, indices: range | list[int]) -> None:
+        slots = self._spawn_slots()
+        order = self.rng.permutation(len(slots))
+        taken = [self.pose[j, :2] for j in range(self.n) if j not in set(indices) and (j > 0 or self.has_ego)]
+        taken_arr = list(taken)
+        k = 0
+        for i in indices:
+            while True:
+                if k >= len(order):
+                    raise ValueError(f"{self.town.name} has no room for {self.n} vehicles")
+                lid, s = slots[order[k]]
+                k += 1
+                xy = self.town.lanes[lid].position(s)
+                if all(np.linalg.norm(xy - p) >= SPAWN_SPACING - 1e-6 for p in taken_arr):
+                    break
+            self._place(i, lid, s)
+            taken_arr.append(self.pose[i, :2].copy())
+
+    def _place(self, i: int, lane_id: int, s: float) -> None:
+        lane = self.town.lanes[lane_id]
+        route = self._random_route(RouteAnchor(lane_id, s))
+        self.routes.set(i, route)
+        self.pose[i] = (*lane.position(s), float(lane.heading_at(s)))
+        self.speed[i] = 0.0
+        self.stopped_for[i] = 0.0
+
+    def _random_route(self, start: RouteAnchor, min_length: float = 200.0) -> Route:
+        for _ in range(20):
+            goal_lane = int(self.rng.choice(self._road_lanes))
+            lane = self.town.lanes[goal_lane]
+            goal = RouteAnchor(goal_lane, lane.length)
+            try:
+                lanes = plan_lanes(self.town, start, goal)
+            except NoRouteError:
+                continue
+            route = build_route(self.town, lanes, start.s, None)
+            if route.length >= min_length or _ == 19:
+                return route
+        raise NoRouteError(f"no random route from lane {start.lane}")
+
+    def _build_space(self, vp: VehicleParams) -> None:
+        space = pymunk.Space()  # default bounding-box tree (exact for kinematic shapes)
+        self.space = space
+        self._bodies: list[pymunk.Body] = []
+        self._shape_owner: dict[pymunk.Shape, tuple[int, int]] = {}
+        for i in range(self.n):
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            shape = pymunk.Poly.create_box(body, (vp.length, vp.width))
+            shape.sensor = True
+            shape.collision_type = CT_VEHICLE
+            shape.filter = pymunk.ShapeFilter(categories=0b001, mask=0b111)
+            space.add(body, shape)
+            self._bodies.append(body)
+            self._shape_owner[shape] = (CT_VEHICLE, i)
+        for i in range(self.peds.count):
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            shape = pymunk.Circle(body, self.config.pedestrians.radius)
+            shape.sensor = True
+            shape.collision_type = CT_PEDESTRIAN
+            shape.filter = pymunk.ShapeFilter(categories=0b010, mask=0b001)  # pedestrians hit vehicles only
+            space.add(body, shape)
+            self._bodies.append(body)
+            self._shape_owner[shape] = (CT_PEDESTRIAN, i)
+        for k, poly in enumerate(self.town.buildings):
+            shape = pymunk.Poly(space.static_body, [tuple(p) for p in poly])
+            shape.sensor = True
+            shape.collision_type = CT_STATIC
+            shape.filter = pymunk.ShapeFilter(categories=0b100, mask=0b001)
+            space.add(shape)
+            self._shape_owner[shape] = (CT_STATIC, k)
+        for g in self.town.light_groups:
+            shape = pymunk.Circle(space.static_body, 0.3, tuple(g.position))
+            shape.sensor = True
+            shape.collision_type = CT_STATIC
+            shape.filter = pymunk.ShapeFilter(categories=0b100, mask=0b001)
+            space.add(shape)
+            self._shape_owner[shape] = (CT_STATIC, len(self.town.buildings) + g.id)
+        space.on_collision(CT_VEHICLE, None, begin=self._on_contact)
+        # body order as the batch API iterates it
+        buf = pmb.Buffer()
+        pmb.get_space_bodies(space, pmb.BodyFields.BODY_ID, buf)
+        ids = np.frombuffer(buf.int_buf(), dtype=np.int64)
+        by_id = {b.id: k for k, b in enumerate(self._bodies)}
+        # the static body is iterated too: it reads the all-zero last row of the sync buffer
+        self._batch_order = np.array([by_id.get(int(x), -1) for x in ids], dtype=np.int64)
+        fields = pmb.get_body_layout(pmb.BodyFields.POSITION | pmb.BodyFields.ANGLE).fields
+        pos_at, ang_at = fields[pmb.BodyFields.POSITION][0], fields[pmb.BodyFields.ANGLE][0]
+        self._batch_columns = np.empty(3, np.int64)
+        self._batch_columns[[pos_at, pos_at + 1, ang_at]] = [0, 1, 2]  # record column -> x, y, yaw
+        self._sync_space()
+
+    def _on_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        a, b = arbiter.shapes
+        ta, ia = self._shape_owner[a]
+        tb, ib = self._shape_owner[b]
+        if ta != CT_VEHICLE:
+            (ta, ia), (tb, ib) = (tb, ib), (ta, ia)
+        kind = {CT_VEHICLE: EventType.COLLISION_VEHICLE, CT_PEDESTRIAN: EventType.COLLISION_PEDESTRIAN, CT_STATIC: EventType.COLLISION_STATIC}[tb]
+        self._pending.append(Event(kind, ia, ib, self.step_count))
+        if tb == CT_VEHICLE:
+            self._pending.append(Event(kind, ib, ia, self.step_count))
+
+    def _sync_space(self) -> None:
+        np_ = self.peds.count
+        data = np.zeros((self.n + np_ + 1, 3))
+        data[: self.n] = self.pose
+        if np_:
+            data[self.n : self.n + np_, :2] = self.peds.xy
+        buf = pmb.Buffer()
+        buf.set_float_buf(np.ascontiguousarray(data[self._batch_order][:, self._batch_columns]).reshape(-1))
+        pmb.set_space_bodies(self.space, pmb.BodyFields.POSITION | pmb.BodyFields.ANGLE, buf)
+
+    # -- stepping --------------------------------------------------------------------------------
+    def _front(self, i: int) -> np.ndarray:
+        yaw = self.pose[i, 2]
+        return self.pose[i, :2] + self.config.vehicle.length / 2 * np.array([np.cos(yaw), np.sin(yaw)])
+
+    def expert_inputs(self) -> ExpertInputs:
+        return ExpertInputs(self.pose, self.speed, self.peds.xy, self.light_states, self._zone_pts, self._zone_id,
+                            len(self.town.yield_zones))
+
+    def step(self, ego_control: np.ndarray | None = None) -> list[Event]:
+        """Advance one step. ``ego_control`` = (steer, throttle, brake) for vehicle 0; ``None``
+        lets the expert drive the ego too. Returns this step's events."""
+        cfg = self.config
+        vp = cfg.vehicle
+        rows = np.arange(int(self.has_ego and ego_control is not None), self.n)
+        if rows.size:
+            self.control[rows] = expert_controls(rows, self.expert_inputs(), self.routes, self.town.speed_limit, vp, cfg.expert)
+        if self.has_ego and ego_control is not None:
+            self.control[0] = np.asarray(ego_control, dtype=np.float64)
+        self.pose, self.speed = step_bicycle(self.pose, self.speed, self.control, DT, vp)
+        self.t += DT
+        self.step_count += 1
+        self.light_states = self.lights.states(self.t)
+        self.peds.step(DT, self.light_states, self.pose[:, :2])
+        self.routes.update_progress(np.arange(self.n), self.pose[:, :2])
+        self._sync_space()
+        self._pending = []
+        self.space.step(DT)
+        events = sorted(set(self._pending), key=lambda e: (e.agent, e.type, e.counterpart))
+        if self.has_ego:
+            events.extend(self._ego_events())
+        self._maintain_background()
+        self.events = events
+        return events
+
+    def _ego_events(self) -> list[Event]:
+        out = []
+        grid = self.town.grid
+        corners = box_corners(self.pose[0], self.config.vehicle.length, self.config.vehicle.width)
+        if (~grid.is_drivable(corners)).sum() >= 2 or not grid.is_drivable(self.pose[0, :2]):
+            out.append(Event(EventType.OFF_ROAD, 0, step=self.step_count))
+        heading = grid.heading(self.pose[0, :2])
+        if np.isfinite(heading) and abs(float(wrap_angle(self.pose[0, 2] - heading))) > np.pi / 2:
+            out.append(Event(EventType.OPPOSITE_LANE, 0, step=self.step_count))
+        front = self._front(0)
+        prev = self.ego_prev_front
+        self.ego_prev_front = front
+        if prev is not None and self.town.light_groups:
+            lines = np.stack([g.stop_line for g in self.town.light_groups])
+            crossed = segments_intersect(prev[None], front[None], lines[:, 0], lines[:, 1])
+            for gid in np.nonzero(crossed)[0]:
+                g = self.town.light_groups[int(gid)]
+                along = np.cos(self.pose[0, 2] - g.heading) > 0.3
+                if along and self.light_states[gid] == 2:
+                    out.append(Event(EventType.RED_LIGHT, 0, int(gid), self.step_count))
+        if self.ego_route is not None:
+            goal = self.ego_route.xy[-1]
+            if np.linalg.norm(self.pose[0, :2] - goal) < self.config.goal_radius:
+                out.append(Event(EventType.GOAL_REACHED, 0, step=self.step_count))
+        return out
+
+    def _maintain_background(self) -> None:
+        first = int(self.has_ego)
+        if first >= self.n:
+            return
+        bg = slice(first, self.n)
+        self.stopped_for[bg] = np.where(self.speed[bg] < 0.1, self.stopped_for[bg] + DT, 0.0)
+        remaining = self.routes.remaining()
+        for i in np.nonzero(remaining[bg] < EXTEND_BELOW)[0] + first:
+            lane = int(self.routes.last_lane[i])
+            try:
+                route = self._random_route(RouteAnchor(lane, self.town.lanes[lane].length), 150.0)
+            except NoRouteError:
+                continue
+            self.routes.extend(int(i), route)
+        for i in np.nonzero(self.stopped_for[bg] > self.config.stuck_after)[0] + first:
+            self._respawn(int(i))
+
+    def _respawn(self, i: int) -> None:
+        """Resolve a deadlock: move a stuck background vehicle to a free spot away from the ego."""
+        slots = self._spawn_slots()
+        for k in self.rng.permutation(len(slots)):
+            lid, s = slots[k]
+            xy = self.town.lanes[lid].position(s)
+            others = np.delete(self.pose[:, :2], i, axis=0)
+            clear = len(others) == 0 or np.min(np.linalg.norm(others - xy, axis=1)) > SPAWN_SPACING
+            far = not self.has_ego or np.linalg.norm(self.pose[0, :2] - xy) > 40.0
+            if clear and far:
+                self._place(i, lid, s)
+                self.respawns += 1
+                return
+
+    # -- queries ---------------------------------------------------------------------------------
+    def ego_command(self) -> int:
+        """The route command at the ego's position (DESIGN.md commands)."""
+        k = int(min(np.floor(self.routes.progress[0]), self.routes.size[0] - 1))
+        return int(self.routes.command[0, k])
+
+    def distance_to_goal(self) -> float:
+        if self.ego_route is None:
+            return float("nan")
+        return float(np.linalg.norm(self.pose[0, :2] - self.ego_route.xy[-1]))
