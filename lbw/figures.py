@@ -90,7 +90,15 @@ def draw_town(town: Town, px_per_m: float = 3.0) -> tuple[np.ndarray, Canvas]:
             for t in steps[::2]:
                 p0 = a + d * t - n * 1.4
                 p1 = a + d * t + n * 1.4
-                cv2.line(img, tuple(cv.px(p0)), tuple(cv.px(p1)), COLORS["crosswalk"], max(1, int(0.5 * px_per_m)), aa, shift=2)
+                cv2.line(
+                    img,
+                    tuple(cv.px(p0)),
+                    tuple(cv.px(p1)),
+                    COLORS["crosswalk"],
+                    max(1, int(0.5 * px_per_m)),
+                    aa,
+                    shift=2,
+                )
     return img, cv
 
 
@@ -98,21 +106,46 @@ def draw_lights(img: np.ndarray, cv: Canvas, town: Town, states: np.ndarray) -> 
     names = ["green", "yellow", "red"]
     r = max(2, int(1.2 * cv.px_per_m))
     for g, s in zip(town.light_groups, states, strict=True):
-        cv2.line(img, tuple(cv.px(g.stop_line[0])), tuple(cv.px(g.stop_line[1])), COLORS[names[s]], max(1, int(0.4 * cv.px_per_m)), cv2.LINE_AA, shift=2)
+        cv2.line(
+            img,
+            tuple(cv.px(g.stop_line[0])),
+            tuple(cv.px(g.stop_line[1])),
+            COLORS[names[s]],
+            max(1, int(0.4 * cv.px_per_m)),
+            cv2.LINE_AA,
+            shift=2,
+        )
         cv2.circle(img, tuple(cv.px(g.position)), r * 4, COLORS[names[s]], -1, cv2.LINE_AA, shift=2)
 
 
-def draw_agents(img: np.ndarray, cv: Canvas, poses: np.ndarray, length: float, width: float, ego: int | None = None,
-                pedestrians: np.ndarray | None = None) -> None:
+def draw_agents(
+    img: np.ndarray,
+    cv: Canvas,
+    poses: np.ndarray,
+    length: float,
+    width: float,
+    ego: int | None = None,
+    pedestrians: np.ndarray | None = None,
+) -> None:
     corners = box_corners(poses, length, width)
     for i, c in enumerate(corners):
         color = COLORS["ego"] if i == ego else COLORS["vehicle"]
         cv2.fillPoly(img, [cv.px(c)], color, cv2.LINE_AA, shift=2)
         front = (c[0] + c[3]) / 2
-        cv2.line(img, tuple(cv.px(poses[i, :2])), tuple(cv.px(front)), (255, 255, 255), 1, cv2.LINE_AA, shift=2)
+        cv2.line(
+            img, tuple(cv.px(poses[i, :2])), tuple(cv.px(front)), (255, 255, 255), 1, cv2.LINE_AA, shift=2
+        )
     if pedestrians is not None:
         for p in pedestrians:
-            cv2.circle(img, tuple(cv.px(p)), max(2, int(0.6 * cv.px_per_m)) * 4, COLORS["pedestrian"], -1, cv2.LINE_AA, shift=2)
+            cv2.circle(
+                img,
+                tuple(cv.px(p)),
+                max(2, int(0.6 * cv.px_per_m)) * 4,
+                COLORS["pedestrian"],
+                -1,
+                cv2.LINE_AA,
+                shift=2,
+            )
 
 
 def draw_route(img: np.ndarray, cv: Canvas, points: np.ndarray, color: BGR) -> None:

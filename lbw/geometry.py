@@ -15,7 +15,8 @@ Array = np.ndarray
 
 def wrap_angle(angle: Array | float) -> Array:
     """Wrap angles [rad] into [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    wrapped = (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    return np.where(wrapped >= np.pi, -np.pi, wrapped)  # (a + pi) % 2pi can round up to 2pi
 
 
 def rotation_matrix(yaw: Array | float) -> Array:

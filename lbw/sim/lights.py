@@ -1,6 +1,7 @@
-"""Traffic lights: each signalized junction gives its approaches the green one at a time.
+"""Traffic lights: each signalized junction cycles through its phases (opposite approaches share
+one, the others get one each; left turns of a shared phase yield to the opposite approach).
 
-Cycle per approach: green, yellow, then all-red clearance before the next approach. The state of
+Cycle per phase: green, yellow, then all-red clearance before the next phase. The state of
 every light group is a pure function of simulated time, so it costs a few vector operations.
 """
 
@@ -22,9 +23,9 @@ class LightState(enum.IntEnum):
 
 @dataclass(frozen=True)
 class LightConfig:
-    green: float = 10.0  # [s]
-    yellow: float = 3.0  # [s]
-    all_red: float = 2.0  # [s]
+    green: float = 8.0  # [s]
+    yellow: float = 2.5  # [s]
+    all_red: float = 1.5  # [s]
 
 
 class TrafficLights:
@@ -34,7 +35,10 @@ class TrafficLights:
         self.config = config
         slot = config.green + config.yellow + config.all_red
         groups = town.light_groups
-        junction_size = {j.id: len(j.light_groups) for j in town.junctions.values()}
+        # a junction's phases: its groups' distinct orders (opposite approaches share one)
+        junction_size: dict[str, int] = {}
+        for g in groups:
+            junction_size[g.junction] = max(junction_size.get(g.junction, 0), g.order + 1)
         self.order = np.array([g.order for g in groups], dtype=np.float64)
         self.cycle = np.array([junction_size[g.junction] * slot for g in groups], dtype=np.float64)
         junction_offset = {j: float(rng.uniform(0, n * slot)) for j, n in junction_size.items()}
@@ -48,5 +52,7 @@ class TrafficLights:
         phase = (t + self.offset) % self.cycle - self.order * self.slot
         state = np.full(self.order.shape, LightState.RED, np.int8)
         state[(phase >= 0) & (phase < self.config.green)] = LightState.GREEN
-        state[(phase >= self.config.green) & (phase < self.config.green + self.config.yellow)] = LightState.YELLOW
+        state[(phase >= self.config.green) & (phase < self.config.green + self.config.yellow)] = (
+            LightState.YELLOW
+        )
         return state

@@ -16,6 +16,8 @@ import numpy as np
 from lbw.sim.lights import LightState
 from lbw.sim.town import Town
 
+RED = int(LightState.RED)
+
 
 class PedMode(enum.IntEnum):
     WALK = 0
@@ -29,9 +31,11 @@ class PedestrianConfig:
     cross_probability: float = 0.5  # at each marked crosswalk end
     jaywalker_fraction: float = 0.1  # these also use unmarked mid-block crossings
     jaywalk_probability: float = 0.5
-    gap_radius: float = 25.0  # [m] free of vehicles before crossing without a light
-    signal_gap_radius: float = 8.0  # [m] even on their light, no vehicle this close
+    gap_radius: float = 25.0  # [m] no vehicle this close to the crossing before crossing without a light
+    signal_gap_radius: float = 6.0  # [m] even on their light, no vehicle this close to the crossing
     radius: float = 0.3  # [m] body radius
+    clearance_ahead: float = 3.0  # [m] a crossing pedestrian stops for a vehicle point this close ahead
+    clearance_side: float = 1.5  # [m] ... and this close sideways
 
 
 class Pedestrians:
@@ -51,6 +55,9 @@ class Pedestrians:
         for k in range(len(rings)):
             rows = [(c.ring_s[e], c.id, e) for c in town.crossings for e in (0, 1) if c.rings[e] == k]
             self.ends.append(np.array(sorted(rows), dtype=np.float64).reshape(-1, 3))
+        self._cross_a = np.array([c.points[0] for c in town.crossings]).reshape(-1, 2)
+        self._cross_b = np.array([c.points[1] for c in town.crossings]).reshape(-1, 2)
+        self._cross_group = np.array([c.light_group for c in town.crossings], np.int64)
         n = count if rings else 0
         weights = self.ring_len / self.ring_len.sum() if rings else None
         self.ring = rng.choice(len(rings), size=n, p=weights) if n else np.zeros(0, np.int64)
@@ -106,7 +113,9 @@ class Pedestrians:
             self.xy[idx] = xy
             self.yaw[idx] = np.where(self.dir[idx] > 0, yaw, yaw + np.pi)
 
-    def step(self, dt: float, light_states: np.ndarray, vehicle_xy: np.ndarray) -> None:
+    def step(self, dt: float, light_states: np.ndarray, vehicle_points: np.ndarray) -> None:
+        """Advance by ``dt`` [s]. ``vehicle_points`` ``(K, 2)``: points along every vehicle's
+        centre line (front, centre, rear), which pedestrians keep clear of."""
         if self.count == 0:
             return
         walking = self.mode == PedMode.WALK
@@ -114,12 +123,11 @@ class Pedestrians:
         arrived = walking & ((self.s - self.target) * self.dir >= 0)
         for i in np.nonzero(arrived)[0]:
             self._arrive(int(i))
-        for i in np.nonzero(self.mode == PedMode.WAIT)[0]:
-            self._maybe_start_crossing(int(i), light_states, vehicle_xy)
+        self._start_crossings(light_states, vehicle_points)
         crossing = self.mode == PedMode.CROSS
         if crossing.any():
             idx = np.nonzero(crossing)[0]
-            self.cross_t[idx] += self.speed[idx] * dt
+            self.cross_t[idx] += np.where(self._blocked(idx, vehicle_points), 0.0, self.speed[idx] * dt)
             pts = np.stack([self.town.crossings[c].points for c in self.crossing[idx]])  # (k, 2, 2)
             start = pts[np.arange(len(idx)), self.cross_from[idx]]
             end = pts[np.arange(len(idx)), 1 - self.cross_from[idx]]
@@ -142,7 +150,11 @@ class Pedestrians:
             return
         k = int(np.argmin(np.abs((ends[:, 0] - self.s[i] + length / 2) % length - length / 2)))
         crossing = self.town.crossings[int(ends[k, 1])]
-        p = self.config.cross_probability if crossing.marked else (self.config.jaywalk_probability if self.jaywalker[i] else 0.0)
+        p = (
+            self.config.cross_probability
+            if crossing.marked
+            else (self.config.jaywalk_probability if self.jaywalker[i] else 0.0)
+        )
         if self.rng.uniform() < p:
             self.mode[i] = PedMode.WAIT
             self.crossing[i] = crossing.id
@@ -150,17 +162,54 @@ class Pedestrians:
         else:
             self._retarget(i)
 
-    def _maybe_start_crossing(self, i: int, light_states: np.ndarray, vehicle_xy: np.ndarray) -> None:
-        crossing = self.town.crossings[self.crossing[i]]
-        mid = crossing.points.mean(axis=0)
-        near = np.linalg.norm(vehicle_xy - mid, axis=1) if len(vehicle_xy) else np.zeros(0)
-        if crossing.light_group >= 0:
-            ok = light_states[crossing.light_group] == LightState.RED and not np.any(near < self.config.signal_gap_radius)
+    def obstacle_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Points drivers must keep out of, with the pedestrian each belongs to: every
+        pedestrian's position, plus the whole crossing of those on one (a driver stops before an
+        occupied crosswalk, not on it)."""
+        pts, owner = [self.xy], [np.arange(self.count)]
+        for i in np.nonzero(self.mode == PedMode.CROSS)[0]:
+            a, b = self._cross_a[self.crossing[i]], self._cross_b[self.crossing[i]]
+            n = max(int(np.linalg.norm(b - a)), 2)
+            t = np.linspace(0.0, 1.0, n + 1)[:, None]
+            pts.append(a + t * (b - a))
+            owner.append(np.full(n + 1, i))
+        return np.concatenate(pts), np.concatenate(owner)
+
+    def _blocked(self, idx: np.ndarray, vehicle_points: np.ndarray) -> np.ndarray:
+        """Crossing pedestrians wait while a vehicle stands right in front of them."""
+        if len(vehicle_points) == 0:
+            return np.zeros(len(idx), bool)
+        rel = vehicle_points[None, :, :] - self.xy[idx][:, None, :]  # (k, K, 2)
+        ux, uy = np.cos(self.yaw[idx])[:, None], np.sin(self.yaw[idx])[:, None]
+        fx = rel[..., 0] * ux + rel[..., 1] * uy
+        fy = -rel[..., 0] * uy + rel[..., 1] * ux
+        c = self.config
+        return ((fx > 0) & (fx < c.clearance_ahead) & (np.abs(fy) < c.clearance_side)).any(1)
+
+    def _start_crossings(self, light_states: np.ndarray, vehicle_points: np.ndarray) -> None:
+        """Waiting pedestrians step out when their crossing's light (or the traffic gap) allows."""
+        idx = np.nonzero(self.mode == PedMode.WAIT)[0]
+        if idx.size == 0:
+            return
+        c = self.crossing[idx]
+        group = self._cross_group[c]
+        if len(vehicle_points):
+            a, b = self._cross_a[c][:, None, :], self._cross_b[c][:, None, :]
+            ab = b - a
+            p = vehicle_points[None, :, :]
+            t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-9), 0.0, 1.0)
+            d = np.sqrt(((a + t[..., None] * ab - p) ** 2).sum(-1)).min(1)  # vehicle to crossing [m]
         else:
-            ok = not np.any(near < self.config.gap_radius)
-        if ok:
-            self.mode[i] = PedMode.CROSS
-            self.cross_t[i] = 0.0
+            d = np.full(len(idx), np.inf)
+        signal_ok = (
+            (group >= 0) & (light_states[np.maximum(group, 0)] == RED) & (d >= self.config.signal_gap_radius)
+            if light_states.size
+            else np.zeros(len(idx), bool)
+        )
+        gap_ok = (group < 0) & (d >= self.config.gap_radius)
+        go = idx[signal_ok | gap_ok]
+        self.mode[go] = PedMode.CROSS
+        self.cross_t[go] = 0.0
 
     def _finish_crossing(self, i: int) -> None:
         crossing = self.town.crossings[self.crossing[i]]

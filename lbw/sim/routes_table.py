@@ -64,7 +64,16 @@ class RouteTable:
         if drop <= 0:
             return
         m = int(self.size[i]) - drop
-        for arr in (self.xy, self.yaw, self.curvature, self.command, self.stop_group, self.yield_zone, self.junction, self.lane):
+        for arr in (
+            self.xy,
+            self.yaw,
+            self.curvature,
+            self.command,
+            self.stop_group,
+            self.yield_zone,
+            self.junction,
+            self.lane,
+        ):
             arr[i, :m] = arr[i, drop : drop + m].copy()
         self.size[i] = m
         self.progress[i] -= drop

@@ -51,7 +51,7 @@ class Lane:
     junction: str | None = None  # junction id for CONNECTOR and RING lanes
     movement: Movement = Movement.FOLLOW
     light_group: int = -1  # for ROAD lanes ending at a signalized stop line
-    yield_zone: int = -1  # for roundabout entry connectors
+    yield_zone: int = -1  # roundabout entries and permissive left turns: zone to see free first
     successors: list[int] = field(default_factory=list)
     predecessors: list[int] = field(default_factory=list)
 
@@ -83,7 +83,9 @@ class Lane:
         """Lane coordinates ``(s, r)`` of a world point (projection on the nearest segment)."""
         a, b = self.points[:-1], self.points[1:]
         ab = b - a
-        t = np.clip(np.einsum("ij,ij->i", xy - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1)
+        t = np.clip(
+            np.einsum("ij,ij->i", xy - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1
+        )
         proj = a + t[:, None] * ab
         k = int(np.argmin(np.linalg.norm(xy - proj, axis=1)))
         d = xy - proj[k]
@@ -109,7 +111,7 @@ class LightGroup:
     id: int
     junction: str
     road: str
-    order: int  # position in the junction's cycle
+    order: int  # the phase in the junction's cycle (opposite approaches share a phase)
     stop_line: np.ndarray  # (2, 2) segment across the inbound lanes [m]
     position: np.ndarray  # (2,) where the light head stands [m]
     heading: float  # direction of travel of the approach [rad]
@@ -153,7 +155,9 @@ class Town:
     def road_lanes(self) -> list[Lane]:
         return [lane for lane in self.lanes if lane.kind == LaneKind.ROAD]
 
-    def nearest_lane(self, xy: np.ndarray, yaw: float | None = None, kinds: tuple[LaneKind, ...] = (LaneKind.ROAD,)) -> tuple[int, float, float]:
+    def nearest_lane(
+        self, xy: np.ndarray, yaw: float | None = None, kinds: tuple[LaneKind, ...] = (LaneKind.ROAD,)
+    ) -> tuple[int, float, float]:
         """Nearest lane to a world point (optionally agreeing in heading within 60 deg).
         Returns ``(lane id, s, r)``."""
         best: tuple[float, int, float, float] | None = None

@@ -47,6 +47,8 @@ RING_APPROACH = 6.0  # [m] from the ring's outer edge to an arm's yield line
 STRAIGHT_LIMIT = math.radians(30)
 UTURN_LIMIT = math.radians(150)
 YIELD_LOOKBACK = 22.0  # [m] of ring upstream of a merge that must be free
+OPPOSITE_TOLERANCE = math.radians(30)  # approaches this close to opposite share a signal phase
+OPPOSING_LOOKBACK = 35.0  # [m] of the opposite approach a permissive left turn must see free
 GRID_RES = 0.25  # [m / cell] look-up rasters
 JAYWALK_MIN_ROAD = 45.0  # [m] roads at least this long get a mid-block crossing
 
@@ -60,7 +62,12 @@ def _catmull_rom(points: np.ndarray, samples_per_segment: int = 20) -> np.ndarra
         t = np.linspace(0, 1, samples_per_segment, endpoint=False)[:, None]
         out.append(
             0.5
-            * ((2 * p1) + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t**2 + (-p0 + 3 * p1 - 3 * p2 + p3) * t**3)
+            * (
+                (2 * p1)
+                + (-p0 + p2) * t
+                + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t**2
+                + (-p0 + 3 * p1 - 3 * p2 + p3) * t**3
+            )
         )
     out.append(points[-1:])
     return np.vstack(out)
@@ -85,11 +92,13 @@ def _arc(center: np.ndarray, radius: float, a0: float, a1: float) -> np.ndarray:
     return center + radius * np.stack([np.cos(a), np.sin(a)], -1)
 
 
-def _trim(points: np.ndarray, start: float, end: float) -> np.ndarray:
+def _trim(points: np.ndarray, start: float, end: float, where: str) -> np.ndarray:
     """Keep the part of a polyline between arc lengths ``start`` and ``length - end``."""
     s = polyline_lengths(points)
     if s[-1] - start - end < 5.0:
-        raise TownFileError(f"a road is too short ({s[-1]:.1f} m) for its junctions (needs > {start + end + 5:.1f} m)")
+        raise TownFileError(
+            f"{where} is too short ({s[-1]:.1f} m) for its junctions (needs > {start + end + 5:.1f} m)"
+        )
     t = np.arange(start, s[-1] - end, SAMPLE)
     t = np.append(t, s[-1] - end)
     return np.stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])], -1)
@@ -173,9 +182,12 @@ class _Builder:
         for road in self.spec.roads:
             ref = self.ref[road.id]
             t0, t1 = self.end_trim(road.start, road), self.end_trim(road.end, road)
-            core = _trim(ref, t0, t1)
+            core = _trim(ref, t0, t1, f"{self.spec.source}: road {road.id}")
             self.markings.append((core, "solid"))
-            for line, end_node, start_node in ((core, road.end, road.start), (core[::-1], road.start, road.end)):
+            for line, end_node, start_node in (
+                (core, road.end, road.start),
+                (core[::-1], road.start, road.end),
+            ):
                 for i in range(road.lanes):
                     pts = offset_polyline(line, -(i + 0.5) * self.w)
                     lane = self.add_lane(LaneKind.ROAD, pts, road=road.id, index=i)
@@ -203,11 +215,13 @@ class _Builder:
         junction = Junction(node_id, kind, np.array(self.nodes[node_id].xy), np.zeros((0, 2)))
         connector_points = []
         order = sorted(roads, key=lambda r: self.arm_heading(node_id, r))
+        phase_of, partner = self.phases(node_id, order)
+        left_turns: list[tuple[Lane, RoadSpec]] = []
         for road_in in order:
             ins = self.ends[(road_in.id, node_id)]["in"]
             group = -1
             if kind == JunctionKind.SIGNALIZED:
-                group = self.add_light_group(node_id, road_in, len(junction.light_groups), ins)
+                group = self.add_light_group(node_id, road_in, phase_of[road_in.id], ins)
                 junction.light_groups.append(group)
             for lane_id in ins:
                 self.lanes[lane_id].light_group = group
@@ -223,10 +237,46 @@ class _Builder:
             for i, lane_in_id in enumerate(ins):
                 for mv, outs, j in self.lane_exits(i, len(ins), exits):
                     connector_points.append(self.add_connector(node_id, lane_in_id, outs[j], mv, i))
+                    if mv == Movement.LEFT and road_in.id in partner:
+                        left_turns.append((self.lanes[-1], partner[road_in.id]))
+        for connector, opposite in left_turns:
+            connector.yield_zone = self.opposing_zone(node_id, opposite)
         pts = np.vstack(connector_points)
         hull = shapely.MultiPoint(pts).convex_hull.buffer(self.w / 2)
         junction.polygon = np.asarray(hull.exterior.coords)[:-1]
         self.junctions[node_id] = junction
+
+    def phases(self, node_id: str, order: list[RoadSpec]) -> tuple[dict[str, int], dict[str, RoadSpec]]:
+        """Signal phases of a junction: opposite approaches (headings within 30 deg of opposite)
+        share a phase, the rest get one each. Returns the phase of every approach and, for those
+        sharing, the opposite approach (their left turns yield to it)."""
+        heading = {r.id: self.arm_heading(node_id, r) for r in order}
+        phase_of: dict[str, int] = {}
+        partner: dict[str, RoadSpec] = {}
+        for r in order:
+            if r.id in phase_of:
+                continue
+            phase = len(set(phase_of.values()))
+            phase_of[r.id] = phase
+            for q in order:
+                opposite = abs(float(wrap_angle(heading[q.id] - heading[r.id]))) > math.pi - OPPOSITE_TOLERANCE
+                if q.id not in phase_of and opposite:
+                    phase_of[q.id] = phase
+                    partner[r.id], partner[q.id] = q, r
+                    break
+        return phase_of, partner
+
+    def opposing_zone(self, node_id: str, opposite: RoadSpec) -> int:
+        """A yield zone over the opposite approach's last metres and its paths through the
+        junction: a permissive left turn waits while a vehicle is there."""
+        pts = []
+        for lane_id in self.ends[(opposite.id, node_id)]["in"]:
+            lane = self.lanes[lane_id]
+            pts.append(lane.points[lane.s >= lane.length - OPPOSING_LOOKBACK][::2])
+            for c in lane.successors:
+                pts.append(self.lanes[c].points[::2])
+        self.yield_zones.append(np.vstack(pts))
+        return len(self.yield_zones) - 1
 
     @staticmethod
     def lane_exits(
@@ -247,7 +297,9 @@ class _Builder:
             chosen = [(mv, outs, min(i, len(outs) - 1)) for mv, outs in exits]
         return chosen
 
-    def add_connector(self, node_id: str, lane_in_id: int, lane_out_id: int, mv: Movement, index: int) -> np.ndarray:
+    def add_connector(
+        self, node_id: str, lane_in_id: int, lane_out_id: int, mv: Movement, index: int
+    ) -> np.ndarray:
         lane_in, lane_out = self.lanes[lane_in_id], self.lanes[lane_out_id]
         h_in = float(lane_in.heading_at(lane_in.length))
         pts = _bezier(lane_in.points[-1], h_in, lane_out.points[0], float(lane_out.heading_at(0.0)))
@@ -343,12 +395,18 @@ class _Builder:
 
     # -- areas ---------------------------------------------------------------------------------
     def drivable_area(self) -> Polygon | MultiPolygon:
-        strips = [LineString(lane.points).buffer(lane.width / 2 + 0.05, cap_style="flat") for lane in self.lanes]
+        strips = [
+            LineString(lane.points).buffer(lane.width / 2 + 0.05, cap_style="flat") for lane in self.lanes
+        ]
         parts = [unary_union(strips)]
         for j in self.junctions.values():
             if j.kind == JunctionKind.ROUNDABOUT:
                 c = Point(*j.center)
-                parts.append(c.buffer(j.radius + RING_HALF_WIDTH, 64).difference(c.buffer(j.radius - RING_HALF_WIDTH, 64)))
+                parts.append(
+                    c.buffer(j.radius + RING_HALF_WIDTH, 64).difference(
+                        c.buffer(j.radius - RING_HALF_WIDTH, 64)
+                    )
+                )
             else:
                 parts.append(Polygon(j.polygon))
         return unary_union(parts).buffer(0.3).buffer(-0.3)
@@ -379,9 +437,7 @@ class _Builder:
             s = polyline_lengths(ref)
             c = np.array([np.interp(dist, s, ref[:, 0]), np.interp(dist, s, ref[:, 1])])
             h = _heading_out(ref[int(np.searchsorted(s, dist)) :])
-            group = next(
-                (g.id for g in self.light_groups if g.junction == node_id and g.road == road_id), -1
-            )
+            group = next((g.id for g in self.light_groups if g.junction == node_id and g.road == road_id), -1)
             add(c, h, self.half_width(road) + sw / 2, group, True)
         for road in self.spec.roads:
             ref = self.ref[road.id]
@@ -417,12 +473,17 @@ def _buildings(blocks: Polygon | MultiPolygon, spec: TownSpec) -> list[np.ndarra
                 cell = box(gx + b.alley / 2, gy + b.alley / 2, gx + lot - b.alley / 2, gy + lot - b.alley / 2)
                 piece = block.intersection(cell)
                 for poly in _polygons(piece) if isinstance(piece, Polygon | MultiPolygon) else []:
-                    if poly.area > 25.0 and min(poly.bounds[2] - poly.bounds[0], poly.bounds[3] - poly.bounds[1]) > 3.0:
+                    if (
+                        poly.area > 25.0
+                        and min(poly.bounds[2] - poly.bounds[0], poly.bounds[3] - poly.bounds[1]) > 3.0
+                    ):
                         out.append(np.asarray(poly.simplify(0.2).exterior.coords)[:-1])
     return out
 
 
-def _rasterize(polys: list[np.ndarray], holes: list[np.ndarray], origin: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+def _rasterize(
+    polys: list[np.ndarray], holes: list[np.ndarray], origin: np.ndarray, shape: tuple[int, int]
+) -> np.ndarray:
     img = np.zeros(shape, np.uint8)
     to_px = [np.round((p - origin) / GRID_RES).astype(np.int32) for p in polys]
     cv2.fillPoly(img, to_px, 1)
@@ -444,7 +505,9 @@ def _check_connected(lanes: list[Lane], spec: TownSpec) -> None:
     main = np.bincount(label[[lane.id for lane in road]]).argmax()
     trapped = sorted({f"{lane.road} lane {lane.index}" for lane in road if label[lane.id] != main})
     if trapped:
-        raise TownFileError(f"{spec.source}: lanes not strongly connected to the rest: {', '.join(trapped[:6])}")
+        raise TownFileError(
+            f"{spec.source}: lanes not strongly connected to the rest: {', '.join(trapped[:6])}"
+        )
 
 
 def build_town(spec: TownSpec) -> Town:

@@ -116,7 +116,9 @@ def parse_town(data: Any, source: str = "<dict>") -> TownSpec:
     if fmt != TOWN_FORMAT:
         raise TownFileError(f"{source}: format must be {TOWN_FORMAT!r}, got {fmt!r}")
     if version != TOWN_VERSION:
-        raise TownFileError(f"{source}: unsupported town version {version!r} (this build reads {TOWN_VERSION})")
+        raise TownFileError(
+            f"{source}: unsupported town version {version!r} (this build reads {TOWN_VERSION})"
+        )
     name = _require(data, "name", source)
     bounds_raw = _require(data, "bounds", source)
     if not isinstance(bounds_raw, list) or len(bounds_raw) != 4:
@@ -185,7 +187,8 @@ def parse_town(data: Any, source: str = "<dict>") -> TownSpec:
         bounds=bounds,  # type: ignore[arg-type]
         lane_width=_number(data.get("lane_width", 3.5), f"{source}: lane_width", positive=True),
         sidewalk_width=_number(data.get("sidewalk_width", 3.0), f"{source}: sidewalk_width", positive=True),
-        speed_limit=_number(data.get("speed_limit_kmh", 30), f"{source}: speed_limit_kmh", positive=True) / 3.6,
+        speed_limit=_number(data.get("speed_limit_kmh", 30), f"{source}: speed_limit_kmh", positive=True)
+        / 3.6,
         nodes=tuple(nodes.values()),
         roads=tuple(roads),
         buildings=buildings,

@@ -48,7 +48,11 @@ def step_bicycle(
     steer = np.clip(control[:, 0], -1.0, 1.0)
     throttle = np.clip(control[:, 1], 0.0, 1.0)
     brake = np.clip(control[:, 2], 0.0, 1.0)
-    accel = throttle * params.max_accel - brake * params.max_brake - np.where(speed > 0, params.rolling_decel, 0.0)
+    accel = (
+        throttle * params.max_accel
+        - brake * params.max_brake
+        - np.where(speed > 0, params.rolling_decel, 0.0)
+    )
     new_speed = np.clip(speed + accel * dt, 0.0, params.max_speed)
     v = 0.5 * (speed + new_speed)
     beta = slip_angle(steer, params)

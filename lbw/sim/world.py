@@ -15,13 +15,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymunk
 import pymunk.batch as pmb
+import shapely
 
 from lbw.geometry import box_corners, segments_intersect, wrap_angle
 from lbw.sim.expert import ExpertConfig, ExpertInputs, expert_controls
 from lbw.sim.lights import LightConfig, TrafficLights
 from lbw.sim.pedestrians import PedestrianConfig, Pedestrians
 from lbw.sim.planner import NoRouteError, Route, RouteAnchor, build_route, plan_lanes
-from lbw.sim.routes_table import RouteTable
+from lbw.sim.routes_table import CAPACITY, RouteTable
 from lbw.sim.town import LaneKind, Town, load_town
 from lbw.sim.vehicles import VehicleParams, step_bicycle
 
@@ -42,13 +43,28 @@ TRAFFIC_COUNTS: dict[str, dict[Traffic, tuple[int, int]]] = {
 }
 
 
-def traffic_counts(town: str, traffic: Traffic | str) -> tuple[int, int]:
+def traffic_counts(town: Town, traffic: Traffic | str) -> tuple[int, int]:
     """Background (vehicles, pedestrians) for a town and traffic condition; towns without an entry
-    scale Town01's counts by area."""
+    get Town01's counts scaled by their total road-lane length."""
     traffic = Traffic(traffic)
-    if town in TRAFFIC_COUNTS:
-        return TRAFFIC_COUNTS[town][traffic]
-    return TRAFFIC_COUNTS["Town01"][traffic]
+    if town.name in TRAFFIC_COUNTS:
+        return TRAFFIC_COUNTS[town.name][traffic]
+    vehicles, pedestrians = TRAFFIC_COUNTS["Town01"][traffic]
+
+    def lane_length(t: Town) -> float:
+        return sum(lane.length for lane in t.road_lanes())
+
+    scale = lane_length(town) / lane_length(load_town("Town01"))
+    return int(round(vehicles * scale)), int(round(pedestrians * scale))
+
+
+def convex_pieces(polygon: np.ndarray) -> list[np.ndarray]:
+    """The polygon itself when convex, else its constrained Delaunay triangles."""
+    poly = shapely.Polygon(polygon)
+    if poly.convex_hull.area - poly.area < 1e-6 * max(poly.area, 1.0):
+        return [polygon]
+    tris = shapely.constrained_delaunay_triangles(poly)
+    return [np.asarray(t.exterior.coords)[:-1] for t in tris.geoms if t.area > 1e-9]
 
 
 class EventType(enum.StrEnum):
@@ -98,7 +114,7 @@ class World:
         self.config = config
         self.town = town if town is not None else load_town(config.town)
         self.rng = np.random.default_rng(config.seed)
-        nb, npd = traffic_counts(self.town.name, config.traffic)
+        nb, npd = traffic_counts(self.town, config.traffic)
         nb = config.num_vehicles if config.num_vehicles is not None else nb
         npd = config.num_pedestrians if config.num_pedestrians is not None else npd
         self.has_ego = ego_route is not None
@@ -109,7 +125,7 @@ class World:
         self.pose = np.zeros((n, 3))
         self.speed = np.zeros(n)
         self.control = np.zeros((n, 3))
-        self.routes = RouteTable(n)
+        self.routes = RouteTable(n, max(CAPACITY, len(ego_route) + 1) if ego_route is not None else CAPACITY)
         self.stopped_for = np.zeros(n)
         self.t = 0.0
         self.step_count = 0
@@ -125,7 +141,11 @@ class World:
         self.peds = Pedestrians(self.town, npd, config.pedestrians, self.rng)
         zones = [z for z in self.town.yield_zones]
         self._zone_pts = np.vstack(zones) if zones and sum(len(z) for z in zones) else np.zeros((0, 2))
-        self._zone_id = np.concatenate([np.full(len(z), k) for k, z in enumerate(zones)]) if zones else np.zeros(0, np.int64)
+        self._zone_id = (
+            np.concatenate([np.full(len(z), k) for k, z in enumerate(zones)])
+            if zones
+            else np.zeros(0, np.int64)
+        )
         self._build_space(vp)
         self.events: list[Event] = []
         self._pending: list[Event] = []
@@ -143,8 +163,8 @@ class World:
     def _spawn_background(self, indices: range | list[int]) -> None:
         slots = self._spawn_slots()
         order = self.rng.permutation(len(slots))
-        taken = [self.pose[j, :2] for j in range(self.n) if j not in set(indices) and (j > 0 or self.has_ego)]
-        taken_arr = list(taken)
+        chosen = set(indices)
+        taken_arr = [self.pose[j].copy() for j in range(self.n) if j not in chosen]
         k = 0
         for i in indices:
             while True:
@@ -152,11 +172,21 @@ class World:
                     raise ValueError(f"{self.town.name} has no room for {self.n} vehicles")
                 lid, s = slots[order[k]]
                 k += 1
-                xy = self.town.lanes[lid].position(s)
-                if all(np.linalg.norm(xy - p) >= SPAWN_SPACING - 1e-6 for p in taken_arr):
+                if self._spawn_clear(lid, s, taken_arr):
                     break
             self._place(i, lid, s)
-            taken_arr.append(self.pose[i, :2].copy())
+            taken_arr.append(self.pose[i].copy())
+
+    def _spawn_clear(self, lane_id: int, s: float, taken: list[np.ndarray]) -> bool:
+        """Free spawn spot: ``SPAWN_SPACING`` from vehicles heading the same way, 5 m from any."""
+        lane = self.town.lanes[lane_id]
+        xy, yaw = lane.position(s), float(lane.heading_at(s))
+        for p in taken:
+            d = float(np.hypot(*(xy - p[:2])))
+            same_way = np.cos(yaw - p[2]) > 0.5
+            if d < 5.0 or (same_way and d < SPAWN_SPACING):
+                return False
+        return True
 
     def _place(self, i: int, lane_id: int, s: float) -> None:
         lane = self.town.lanes[lane_id]
@@ -204,12 +234,13 @@ class World:
             self._bodies.append(body)
             self._shape_owner[shape] = (CT_PEDESTRIAN, i)
         for k, poly in enumerate(self.town.buildings):
-            shape = pymunk.Poly(space.static_body, [tuple(p) for p in poly])
-            shape.sensor = True
-            shape.collision_type = CT_STATIC
-            shape.filter = pymunk.ShapeFilter(categories=0b100, mask=0b001)
-            space.add(shape)
-            self._shape_owner[shape] = (CT_STATIC, k)
+            for piece in convex_pieces(poly):  # pymunk.Poly would take a concave outline's hull
+                shape = pymunk.Poly(space.static_body, [tuple(p) for p in piece])
+                shape.sensor = True
+                shape.collision_type = CT_STATIC
+                shape.filter = pymunk.ShapeFilter(categories=0b100, mask=0b001)
+                space.add(shape)
+                self._shape_owner[shape] = (CT_STATIC, k)
         for g in self.town.light_groups:
             shape = pymunk.Circle(space.static_body, 0.3, tuple(g.position))
             shape.sensor = True
@@ -237,7 +268,11 @@ class World:
         tb, ib = self._shape_owner[b]
         if ta != CT_VEHICLE:
             (ta, ia), (tb, ib) = (tb, ib), (ta, ia)
-        kind = {CT_VEHICLE: EventType.COLLISION_VEHICLE, CT_PEDESTRIAN: EventType.COLLISION_PEDESTRIAN, CT_STATIC: EventType.COLLISION_STATIC}[tb]
+        kind = {
+            CT_VEHICLE: EventType.COLLISION_VEHICLE,
+            CT_PEDESTRIAN: EventType.COLLISION_PEDESTRIAN,
+            CT_STATIC: EventType.COLLISION_STATIC,
+        }[tb]
         self._pending.append(Event(kind, ia, ib, self.step_count))
         if tb == CT_VEHICLE:
             self._pending.append(Event(kind, ib, ia, self.step_count))
@@ -257,9 +292,26 @@ class World:
         yaw = self.pose[i, 2]
         return self.pose[i, :2] + self.config.vehicle.length / 2 * np.array([np.cos(yaw), np.sin(yaw)])
 
+    def vehicle_points(self) -> np.ndarray:
+        """``(3N, 2)`` front, centre and rear points on every vehicle's centre line [m]."""
+        fwd = np.stack([np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])], -1) * (
+            self.config.vehicle.length / 2 - 0.3
+        )
+        xy = self.pose[:, :2]
+        return np.concatenate([xy + fwd, xy, xy - fwd])
+
     def expert_inputs(self) -> ExpertInputs:
-        return ExpertInputs(self.pose, self.speed, self.peds.xy, self.light_states, self._zone_pts, self._zone_id,
-                            len(self.town.yield_zones))
+        ped_points, ped_owner = self.peds.obstacle_points()
+        return ExpertInputs(
+            self.pose,
+            self.speed,
+            ped_points,
+            ped_owner,
+            self.light_states,
+            self._zone_pts,
+            self._zone_id,
+            len(self.town.yield_zones),
+        )
 
     def step(self, ego_control: np.ndarray | None = None) -> list[Event]:
         """Advance one step. ``ego_control`` = (steer, throttle, brake) for vehicle 0; ``None``
@@ -268,14 +320,16 @@ class World:
         vp = cfg.vehicle
         rows = np.arange(int(self.has_ego and ego_control is not None), self.n)
         if rows.size:
-            self.control[rows] = expert_controls(rows, self.expert_inputs(), self.routes, self.town.speed_limit, vp, cfg.expert)
+            self.control[rows] = expert_controls(
+                rows, self.expert_inputs(), self.routes, self.town.speed_limit, vp, cfg.expert
+            )
         if self.has_ego and ego_control is not None:
             self.control[0] = np.asarray(ego_control, dtype=np.float64)
-        self.pose, self.speed = step_bicycle(self.pose, self.speed, self.control, DT, vp)
+        self.pose[:], self.speed[:] = step_bicycle(self.pose, self.speed, self.control, DT, vp)
         self.t += DT
         self.step_count += 1
         self.light_states = self.lights.states(self.t)
-        self.peds.step(DT, self.light_states, self.pose[:, :2])
+        self.peds.step(DT, self.light_states, self.vehicle_points())
         self.routes.update_progress(np.arange(self.n), self.pose[:, :2])
         self._sync_space()
         self._pending = []
@@ -309,7 +363,9 @@ class World:
                     out.append(Event(EventType.RED_LIGHT, 0, int(gid), self.step_count))
         if self.ego_route is not None:
             goal = self.ego_route.xy[-1]
-            if np.linalg.norm(self.pose[0, :2] - goal) < self.config.goal_radius:
+            # near the goal *and* near the route's end: a route may pass close to its goal earlier
+            near_end = self.routes.remaining()[0] < 2 * self.config.goal_radius
+            if near_end and np.linalg.norm(self.pose[0, :2] - goal) < self.config.goal_radius:
                 out.append(Event(EventType.GOAL_REACHED, 0, step=self.step_count))
         return out
 
@@ -336,8 +392,7 @@ class World:
         for k in self.rng.permutation(len(slots)):
             lid, s = slots[k]
             xy = self.town.lanes[lid].position(s)
-            others = np.delete(self.pose[:, :2], i, axis=0)
-            clear = len(others) == 0 or np.min(np.linalg.norm(others - xy, axis=1)) > SPAWN_SPACING
+            clear = self._spawn_clear(lid, s, [p for j, p in enumerate(self.pose) if j != i])
             far = not self.has_ego or np.linalg.norm(self.pose[0, :2] - xy) > 40.0
             if clear and far:
                 self._place(i, lid, s)

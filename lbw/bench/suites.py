@@ -1,0 +1,113 @@
+"""Benchmark suites (PROTOCOL.md): routes, traffic, success and time-out rules.
+
+Routes are data files ``lbw/sim/towns/<Town>.routes.json`` (format ``lbw-routes`` version 1):
+25 start/goal pairs per route set, stored as world poses so they survive builder changes. The
+three NoCrash suites share the ``nocrash`` set (as in NoCrash); ``ob`` has its own. Each route runs
+under two traffic seeds, so a suite has 50 episodes.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lbw.sim.planner import Route, anchor_at, plan_route
+from lbw.sim.town import Town
+from lbw.sim.town_spec import TOWNS_DIR
+from lbw.sim.world import Traffic
+
+ROUTES_FORMAT = "lbw-routes"
+ROUTES_VERSION = 1
+TRAFFIC_SEEDS = (0, 1)
+
+
+class SuiteError(ValueError):
+    """Unknown suite, or a routes file that is missing or malformed."""
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    route_set: str
+    traffic: Traffic
+    end_on_collision: bool  # NoCrash: any collision fails the episode; OB: counted only
+    timeout_speed: float  # [m/s] time-out = route length / this + timeout_extra
+    timeout_extra: float  # [s]
+    default_town: str
+    success_radius: float = 5.0  # [m]
+
+    def timeout(self, route_length: float) -> float:
+        return route_length / self.timeout_speed + self.timeout_extra
+
+
+SUITES: dict[str, Suite] = {
+    s.name: s
+    for s in [
+        Suite("nc-empty", "nocrash", Traffic.EMPTY, True, 5 / 3.6, 20.0, "Town02"),
+        Suite("nc-regular", "nocrash", Traffic.REGULAR, True, 5 / 3.6, 20.0, "Town02"),
+        Suite("nc-dense", "nocrash", Traffic.DENSE, True, 5 / 3.6, 20.0, "Town02"),
+        Suite("ob", "ob", Traffic.REGULAR, False, 10 / 3.6, 10.0, "Town02"),
+    ]
+}
+
+
+def get_suite(name: str) -> Suite:
+    try:
+        return SUITES[name]
+    except KeyError:
+        raise SuiteError(f"unknown suite {name!r}; available: {', '.join(SUITES)}") from None
+
+
+@dataclass(frozen=True)
+class RouteSpec:
+    index: int
+    start: tuple[float, float, float]  # x [m], y [m], yaw [rad]
+    goal: tuple[float, float, float]
+
+
+def routes_path(town: str) -> Path:
+    return TOWNS_DIR / f"{town}.routes.json"
+
+
+def load_routes(town: str, route_set: str) -> list[RouteSpec]:
+    path = routes_path(town)
+    if not path.exists():
+        raise SuiteError(f"no routes file for town {town!r} (expected {path})")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise SuiteError(f"{path}: not valid JSON ({exc})") from exc
+    if data.get("format") != ROUTES_FORMAT or data.get("version") != ROUTES_VERSION:
+        raise SuiteError(f"{path}: expected format {ROUTES_FORMAT!r} version {ROUTES_VERSION}")
+    sets = data.get("routes", {})
+    if route_set not in sets:
+        raise SuiteError(f"{path}: no route set {route_set!r} (has {', '.join(sets)})")
+    return [RouteSpec(i, tuple(r["start"]), tuple(r["goal"])) for i, r in enumerate(sets[route_set])]  # type: ignore[arg-type]
+
+
+def route_for(town: Town, spec: RouteSpec) -> Route:
+    """Plan the dense route of a stored start/goal pair."""
+    start = anchor_at(town, np.array(spec.start[:2]), spec.start[2])
+    goal = anchor_at(town, np.array(spec.goal[:2]), spec.goal[2])
+    return plan_route(town, start, goal)
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    suite: str
+    town: str
+    route: int
+    traffic_seed: int
+
+    @property
+    def id(self) -> str:
+        return f"{self.suite}-{self.town}-r{self.route:02d}-s{self.traffic_seed}"
+
+
+def suite_episodes(suite: Suite, town: str) -> list[EpisodeSpec]:
+    """The suite's episodes in order: every route under each traffic seed (route-major)."""
+    routes = load_routes(town, suite.route_set)
+    return [EpisodeSpec(suite.name, town, r.index, seed) for r in routes for seed in TRAFFIC_SEEDS]

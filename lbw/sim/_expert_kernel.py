@@ -1,0 +1,253 @@
+"""Compiled core of the expert (see :mod:`lbw.sim.expert` for the behaviour it implements).
+
+Plain loops over (vehicle, route window, obstacle) compiled with numba: at our sizes (tens of
+vehicles, hundreds of obstacle points, a 40-point window) numpy's per-call overhead, not
+arithmetic, dominated the step; one compiled pass is about 10x cheaper.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+BIG = 1e18
+GREEN, YELLOW, RED = 0, 1, 2
+
+
+@njit(cache=True)
+def _window_index(progress: float, size: int, k: int) -> int:
+    return min(int(math.floor(progress)) + k, size - 1)
+
+
+@njit(cache=True)
+def corridor_gaps(
+    rows: np.ndarray,  # (n,) vehicle index of each driven row
+    route_xy: np.ndarray,  # (N, L, 2) route table points
+    progress: np.ndarray,  # (N,) [points]
+    size: np.ndarray,  # (N,) valid points per row
+    horizon: int,
+    pts: np.ndarray,  # (M, 2) obstacle points
+    owner: np.ndarray,  # (M,) vehicle index (>= 0) or -1 - pedestrian index
+    num_vehicles: int,
+    vehicle_corridor: float,
+    pedestrian_corridor: float,
+    half_length: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per row: gap [m] to the nearest obstacle point within the corridor of its route window
+    (inf if none) and the blocking vehicle (-1 for a pedestrian or none). When two driven
+    vehicles block each other, the one nearer the conflict ignores the other and goes first
+    (ties: the lower index goes)."""
+    n = rows.shape[0]
+    M = pts.shape[0]
+    pair = np.full((n, num_vehicles), BIG)
+    ped_gap = np.full(n, BIG)
+    cmax = max(vehicle_corridor, pedestrian_corridor)
+    wx = np.empty(horizon)
+    wy = np.empty(horizon)
+    for i in range(n):
+        r = rows[i]
+        frac = progress[r] - math.floor(progress[r])
+        lo_x, lo_y, hi_x, hi_y = BIG, BIG, -BIG, -BIG
+        for k in range(horizon):
+            j = _window_index(progress[r], size[r], k)
+            wx[k] = route_xy[r, j, 0]
+            wy[k] = route_xy[r, j, 1]
+            lo_x = min(lo_x, wx[k])
+            hi_x = max(hi_x, wx[k])
+            lo_y = min(lo_y, wy[k])
+            hi_y = max(hi_y, wy[k])
+        lo_x -= cmax
+        lo_y -= cmax
+        hi_x += cmax
+        hi_y += cmax
+        for m in range(M):
+            o = owner[m]
+            if o == r:
+                continue
+            px = pts[m, 0]
+            py = pts[m, 1]
+            if px < lo_x or px > hi_x or py < lo_y or py > hi_y:
+                continue
+            c = vehicle_corridor if o >= 0 else pedestrian_corridor
+            c2 = c * c
+            for k in range(horizon):
+                dx = wx[k] - px
+                dy = wy[k] - py
+                if dx * dx + dy * dy < c2:
+                    g = k - frac - half_length
+                    if o >= 0:
+                        if g < pair[i, o]:
+                            pair[i, o] = g
+                    elif g < ped_gap[i]:
+                        ped_gap[i] = g
+                    break
+    row_of = np.full(num_vehicles, -1)
+    for i in range(n):
+        row_of[rows[i]] = i
+    gap = ped_gap.copy()
+    blocker = np.full(n, -1)
+    for i in range(n):
+        me = rows[i]
+        for j in range(num_vehicles):
+            g = pair[i, j]
+            if g >= BIG:
+                continue
+            r = row_of[j]
+            if r >= 0:
+                other = pair[r, me]
+                if other < BIG and (g < other or (g == other and me < j)):
+                    continue  # mutual block: I am nearer the conflict, I go first
+            if g < gap[i]:
+                gap[i] = g
+                blocker[i] = j
+    return gap, blocker
+
+
+@njit(cache=True)
+def zone_busy(
+    zone_pts: np.ndarray, zone_id: np.ndarray, num_zones: int, pose: np.ndarray, radius: float
+) -> np.ndarray:
+    """``(Z, N)``: vehicle j is within ``radius`` of a point of yield zone z."""
+    busy = np.zeros((num_zones, pose.shape[0]), np.bool_)
+    r2 = radius * radius
+    for p in range(zone_pts.shape[0]):
+        for j in range(pose.shape[0]):
+            dx = zone_pts[p, 0] - pose[j, 0]
+            dy = zone_pts[p, 1] - pose[j, 1]
+            if dx * dx + dy * dy < r2:
+                busy[zone_id[p], j] = True
+    return busy
+
+
+@njit(cache=True)
+def drive(
+    rows: np.ndarray,
+    pose: np.ndarray,  # (N, 3)
+    speed: np.ndarray,  # (N,)
+    route_xy: np.ndarray,
+    route_curv: np.ndarray,
+    route_stop: np.ndarray,
+    route_yield: np.ndarray,
+    route_junction: np.ndarray,
+    progress: np.ndarray,
+    size: np.ndarray,
+    gap_in: np.ndarray,  # (n,) from corridor_gaps
+    blocker: np.ndarray,  # (n,)
+    light_states: np.ndarray,  # (G,)
+    busy: np.ndarray,  # (Z, N)
+    params: np.ndarray,  # see lbw.sim.expert._params
+) -> np.ndarray:
+    """Controls ``(n, 3)`` = (steer, throttle, brake) for each driven row."""
+    (
+        horizon_f,
+        speed_limit,
+        max_lat,
+        accel,
+        comfort,
+        headway,
+        min_gap,
+        stop_margin,
+        yellow_decel,
+        box_room,
+        look_min,
+        look_time,
+        half,
+        lr,
+        wheelbase,
+        max_steer,
+        max_accel,
+        max_brake,
+        rolling,
+    ) = params
+    horizon = int(horizon_f)
+    n = rows.shape[0]
+    out = np.zeros((n, 3))
+    for i in range(n):
+        r = rows[i]
+        v = speed[r]
+        frac = progress[r] - math.floor(progress[r])
+        # desired speed: limit, lowered ahead of curves
+        v_des = speed_limit
+        for k in range(horizon):
+            j = _window_index(progress[r], size[r], k)
+            kap = max(route_curv[r, j], 1e-4)
+            d = max(k - frac, 0.0)
+            v_des = min(v_des, math.sqrt(max_lat / kap + 2.0 * comfort * d))
+        v_des = max(v_des, 0.5)
+        gap = gap_in[i]
+        obst_v = speed[blocker[i]] if blocker[i] >= 0 else 0.0
+        slow_leader = blocker[i] >= 0 and obst_v < 2.0
+        in_junction = route_junction[r, _window_index(progress[r], size[r], 0)]
+        seen_junction = False
+        entry_d = BIG
+        exit_d = BIG
+        stop_found = False
+        yield_found = False
+        for k in range(horizon):
+            j = _window_index(progress[r], size[r], k)
+            d_line = k - frac - half - stop_margin
+            # stop line: red, or yellow when there is room to stop
+            g = route_stop[r, j]
+            if g >= 0 and not stop_found and d_line > -0.5:
+                st = light_states[g]
+                if st == RED or (st == YELLOW and d_line > v * v / (2.0 * yellow_decel)):
+                    stop_found = True
+                    if max(d_line, 0.0) < gap:
+                        gap = max(d_line, 0.0)
+                        obst_v = 0.0
+            # roundabout entry: wait while the yield zone holds another vehicle
+            z = route_yield[r, j]
+            if z >= 0 and not yield_found and d_line > -0.5:
+                yield_found = True
+                occupied = False
+                for q in range(busy.shape[1]):
+                    if q != r and busy[z, q]:
+                        occupied = True
+                        break
+                if occupied and max(d_line, 0.0) < gap:
+                    gap = max(d_line, 0.0)
+                    obst_v = 0.0
+            # junction entry and exit along the window
+            jn = route_junction[r, j]
+            if jn and not seen_junction:
+                seen_junction = True
+                entry_d = d_line
+            elif seen_junction and not jn and exit_d >= BIG:
+                exit_d = k - frac
+        # don't block the box: no entering while a slow leader leaves no room past the exit
+        if seen_junction and not in_junction and slow_leader and entry_d > -0.5 and exit_d < BIG:
+            if gap + half < exit_d + box_room and max(entry_d, 0.0) < gap:
+                gap = max(entry_d, 0.0)
+                obst_v = 0.0
+        # the end of the route (the ego's goal)
+        ge = size[r] - 1 - progress[r] - half + 2.0
+        if ge < gap:
+            gap = max(ge, 0.0)
+            obst_v = 0.0
+        # IDM
+        s_star = max(min_gap + v * headway + v * (v - obst_v) / (2.0 * math.sqrt(accel * comfort)), min_gap)
+        inter = (s_star / max(gap, 0.05)) ** 2 if gap < BIG else 0.0
+        a = accel * (1.0 - (v / v_des) ** 4 - inter)
+        if gap < 0.3:
+            a = -max_brake
+        # pure pursuit about the rear axle
+        ld = look_min + look_time * v
+        kk = min(int(math.floor(frac + ld)), horizon - 1)
+        j = _window_index(progress[r], size[r], kk)
+        c = math.cos(pose[r, 2])
+        s = math.sin(pose[r, 2])
+        dx = route_xy[r, j, 0] - pose[r, 0]
+        dy = route_xy[r, j, 1] - pose[r, 1]
+        tx = c * dx + s * dy + lr
+        ty = -s * dx + c * dy
+        delta = math.atan(2.0 * wheelbase * ty / max(tx * tx + ty * ty, 1.0))
+        out[i, 0] = min(max(delta / max_steer, -1.0), 1.0)
+        if a > 0:
+            out[i, 1] = min(max((a + rolling) / max_accel, 0.0), 1.0)
+        else:
+            out[i, 2] = min(max(-a / max_brake, 0.0), 1.0)
+            if v < 0.05:
+                out[i, 2] = 1.0
+    return out

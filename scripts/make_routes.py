@@ -1,0 +1,85 @@
+"""Generate the suites' route files (lbw/sim/towns/<Town>.routes.json).
+
+Each route set gets 25 start/goal pairs drawn with a fixed seed, with route lengths in the town's
+range, every one checked drivable by the expert alone on an empty town. Run:
+
+    python scripts/make_routes.py Town01 Town02 Town03
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+from lbw.bench.suites import ROUTES_FORMAT, ROUTES_VERSION, routes_path
+from lbw.sim.planner import NoRouteError, RouteAnchor, plan_route
+from lbw.sim.town import load_town
+from lbw.sim.world import World, WorldConfig
+
+LENGTHS = {"Town01": (250.0, 600.0), "Town02": (150.0, 400.0), "Town03": (250.0, 600.0)}
+SET_SEEDS = {"nocrash": 11, "ob": 22}
+PER_SET = 25
+
+
+def drivable(town_name: str, route) -> bool:
+    world = World(WorldConfig(town=town_name, traffic="empty", seed=0), ego_route=route)
+    limit = route.length / (5 / 3.6) + 20.0
+    while world.t < limit:
+        events = world.step()
+        if any(e.agent == 0 and e.type.startswith("collision") for e in events):
+            return False
+        if any(e.agent == 0 and e.type == "goal_reached" for e in events):
+            return True
+    return False
+
+
+def make(town_name: str) -> dict:
+    town = load_town(town_name)
+    lo, hi = LENGTHS.get(town_name, (250.0, 600.0))
+    lanes = [lane for lane in town.road_lanes() if lane.length > 20]
+    out: dict[str, list] = {}
+    for name, seed in SET_SEEDS.items():
+        rng = np.random.default_rng(seed)
+        chosen: list[dict] = []
+        while len(chosen) < PER_SET:
+            a, b = rng.choice(len(lanes), 2, replace=False)
+            sa = float(rng.uniform(5, lanes[a].length - 5))
+            sb = float(rng.uniform(5, lanes[b].length - 5))
+            try:
+                route = plan_route(town, RouteAnchor(lanes[a].id, sa), RouteAnchor(lanes[b].id, sb))
+            except NoRouteError:
+                continue
+            if not lo <= route.length <= hi or not drivable(town_name, route):
+                continue
+            pose = lambda lane, s: [
+                round(float(v), 3) for v in (*lane.position(s), float(lane.heading_at(s)))
+            ]  # noqa: E731
+            chosen.append(
+                {"start": pose(lanes[a], sa), "goal": pose(lanes[b], sb), "length": round(route.length, 1)}
+            )
+            print(f"{town_name} {name} {len(chosen)}/{PER_SET}: {route.length:.0f} m", file=sys.stderr)
+        out[name] = chosen
+    return {"format": ROUTES_FORMAT, "version": ROUTES_VERSION, "town": town_name, "routes": out}
+
+
+if __name__ == "__main__":
+    for name in sys.argv[1:] or ["Town01", "Town02", "Town03"]:
+        data = make(name)
+        text = (
+            "{\n"
+            + ",\n".join(
+                [f'  "format": "{data["format"]}"', f'  "version": {data["version"]}', f'  "town": "{name}"']
+                + [
+                    '  "routes": {\n'
+                    + ",\n".join(
+                        f'    "{k}": [\n' + ",\n".join("      " + json.dumps(r) for r in v) + "\n    ]"
+                        for k, v in data["routes"].items()
+                    )
+                    + "\n  }"
+                ]
+            )
+            + "\n}\n"
+        )
+        routes_path(name).write_text(text)
