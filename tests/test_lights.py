@@ -1,158 +1,125 @@
-"""Traffic lights: per-junction cycles of green, yellow, all-red; one phase served at a time
-(opposite approaches share a phase)."""
+"""Traffic lights: conflict-free phases, actuated cycling, green -> yellow -> red, bounded waits."""
 
 from __future__ import annotations
 
-from collections import defaultdict
-
 import numpy as np
 import pytest
+from shapely.geometry import LineString
 
 from lbw.sim.lights import LightConfig, LightState, TrafficLights
 from lbw.sim.town import JunctionKind, load_town
+from lbw.sim.town_builder import CONFLICT_DISTANCE
+
+DT = 0.1
+CFG = LightConfig()
 
 
-@pytest.fixture(scope="module")
-def town():
-    return load_town("Town02")
+@pytest.fixture(scope="module", params=["Town02", "Town03"])
+def town(request):
+    return load_town(request.param)
 
 
-def _phases(town, gids: list[int]) -> int:
-    return max(town.light_groups[g].order for g in gids) + 1
+def _conflict(town, g: int, h: int) -> bool:
+    a, b = town.light_groups[g], town.light_groups[h]
+    if a.approach == b.approach:
+        return False
+    exits_a = {town.lanes[c].successors[0] for c in a.connectors}
+    exits_b = {town.lanes[c].successors[0] for c in b.connectors}
+    if exits_a & exits_b:
+        return True
+    return any(
+        LineString(town.lanes[x].points).distance(LineString(town.lanes[y].points)) < CONFLICT_DISTANCE
+        for x in a.connectors
+        for y in b.connectors
+    )
 
 
-def _groups_by_junction(town) -> dict[str, list[int]]:
-    out: dict[str, list[int]] = defaultdict(list)
-    for g in town.light_groups:
-        out[g.junction].append(g.id)
-    return out
+def _run(town, steps: int, demand_fn, seed: int = 0, ped_call=None) -> np.ndarray:
+    lights = TrafficLights(town, CFG, np.random.default_rng(seed))
+    g = len(town.light_groups)
+    calls = np.zeros(g, bool) if ped_call is None else ped_call
+    out = []
+    for k in range(steps):
+        out.append(lights.update(DT, demand_fn(k, g), calls).copy())
+    return np.array(out)  # (T, G)
 
 
-CONFIGS = [LightConfig(), LightConfig(green=7.0, yellow=2.0, all_red=1.0)]
-
-
-def test_town02_has_signalized_junctions(town) -> None:
+def test_every_signal_is_in_a_phase_and_phases_are_conflict_free(town) -> None:
     signalized = [j for j in town.junctions.values() if j.kind == JunctionKind.SIGNALIZED]
     assert signalized
     for j in signalized:
-        assert len(j.light_groups) >= 3
-        orders = [town.light_groups[g].order for g in j.light_groups]
-        assert sorted(set(orders)) == list(range(max(orders) + 1))
-        assert 2 <= max(orders) + 1 <= len(j.light_groups)  # a T junction: through pair + stem
-        assert all(town.light_groups[g].junction == j.id for g in j.light_groups)
+        assert sorted({g for p in j.phases for g in p}) == sorted(j.light_groups)
+        for phase in j.phases:
+            for a in phase:
+                for b in phase:
+                    assert not _conflict(town, a, b), (j.id, a, b)
     for j in town.junctions.values():
         if j.kind != JunctionKind.SIGNALIZED:
-            assert j.light_groups == []
+            assert j.light_groups == [] and j.phases == []
 
 
-@pytest.mark.parametrize("config", CONFIGS)
-def test_at_most_one_phase_non_red_per_junction(town, config: LightConfig) -> None:
-    lights = TrafficLights(town, config, np.random.default_rng(5))
-    by_j = _groups_by_junction(town)
-    slot = config.green + config.yellow + config.all_red
-    times = np.arange(0.0, 2 * 3 * slot, 0.05)
-    for t in times:
-        st = lights.states(float(t))
-        assert st.dtype == np.int8 and st.shape == (len(town.light_groups),)
-        for gids in by_j.values():
-            live = {town.light_groups[g].order for g in gids if st[g] != LightState.RED}
-            assert len(live) <= 1, (t, st[gids])
-            for a in gids:  # a phase's groups always agree
-                for b in gids:
-                    if town.light_groups[a].order == town.light_groups[b].order:
-                        assert st[a] == st[b]
+def test_simultaneous_greens_never_conflict(town) -> None:
+    rng = np.random.default_rng(1)
+    states = _run(town, 3000, lambda k, g: rng.uniform(size=g) < 0.5)
+    pairs = [(a, b) for j in town.junctions.values() for a in j.light_groups for b in j.light_groups if a < b]
+    conflicting = [(a, b) for a, b in pairs if _conflict(town, a, b)]
+    assert conflicting
+    live = states != LightState.RED
+    for a, b in conflicting:
+        assert not (live[:, a] & live[:, b]).any(), (a, b)
 
 
-@pytest.mark.parametrize("config", CONFIGS)
-def test_cycle_green_yellow_red_per_group(town, config: LightConfig) -> None:
-    lights = TrafficLights(town, config, np.random.default_rng(11))
-    by_j = _groups_by_junction(town)
-    slot = config.green + config.yellow + config.all_red
-    dt = 0.05
-    longest = max(_phases(town, g) for g in by_j.values()) * slot
-    all_states = np.array([lights.states(float(t)) for t in np.arange(0.0, 3 * longest, dt)])  # (T, G)
-    for gids in by_j.values():
-        n = len(gids)
-        phases = _phases(town, gids)
-        period = phases * slot
-        assert lights.cycle[gids] == pytest.approx(np.full(n, period))
-        states = all_states[: int(round(3 * period / dt)), gids]  # three whole periods, (T, n)
-        for k in range(n):
-            seq = states[:, k]
-            # transitions only green -> yellow -> red -> green
-            change = np.nonzero(seq[1:] != seq[:-1])[0]
-            allowed = {
-                (LightState.GREEN, LightState.YELLOW),
-                (LightState.YELLOW, LightState.RED),
-                (LightState.RED, LightState.GREEN),
-            }
-            for c in change:
-                assert (LightState(seq[c]), LightState(seq[c + 1])) in allowed
-            # time shares per cycle
-            assert np.mean(seq == LightState.GREEN) == pytest.approx(
-                config.green / period, abs=2 * dt / period
-            )
-            assert np.mean(seq == LightState.YELLOW) == pytest.approx(
-                config.yellow / period, abs=2 * dt / period
-            )
-            # one green phase per period
-            greens = sum(1 for c in change if seq[c + 1] == LightState.GREEN)
-            assert greens in (2, 3)
-        # within a junction: all-red clearance between approaches, served in `order`
-        anyone = (states != LightState.RED).any(1)
-        assert np.mean(~anyone) == pytest.approx(config.all_red / slot, abs=2 * dt / period)
-        order = [town.light_groups[g].order for g in gids]
-        served = [
-            order[int(np.argmax(row == LightState.GREEN))]
-            for row in states
-            if (row == LightState.GREEN).any()
-        ]
-        runs = [served[0]] + [b for a, b in zip(served, served[1:], strict=False) if b != a]
-        for a, b in zip(runs, runs[1:], strict=False):
-            assert b == (a + 1) % phases
+def test_transitions_green_yellow_red_and_clearance(town) -> None:
+    rng = np.random.default_rng(2)
+    states = _run(town, 3000, lambda k, g: rng.uniform(size=g) < 0.5)
+    allowed = {(LightState.GREEN, LightState.YELLOW), (LightState.YELLOW, LightState.RED), (LightState.RED, LightState.GREEN)}
+    for g in range(states.shape[1]):
+        seq = states[:, g]
+        for c in np.nonzero(seq[1:] != seq[:-1])[0]:
+            assert (LightState(seq[c]), LightState(seq[c + 1])) in allowed
+        # a yellow lasts the configured time (the very first may be cut by the start of the run)
+        yellow_runs = np.diff(np.flatnonzero(np.diff(np.r_[0, seq == LightState.YELLOW, 0])))[::2]
+        if len(yellow_runs) > 1:
+            assert np.all(np.abs(yellow_runs[1:-1] * DT - CFG.yellow) < 1.5 * DT)
 
 
-@pytest.mark.parametrize("config", CONFIGS)
-def test_period(town, config: LightConfig) -> None:
-    lights = TrafficLights(town, config, np.random.default_rng(2))
-    slot = config.green + config.yellow + config.all_red
-    sizes = {j.id: _phases(town, j.light_groups) for j in town.junctions.values() if j.light_groups}
-    period = np.array([sizes[g.junction] * slot for g in town.light_groups])
-    for t in np.arange(0.3, 60.0, 0.7):  # avoid exact phase boundaries
-        now = lights.states(float(t))
-        # one period later every group is in the same state (each junction its own period)
-        later = np.array([lights.states(float(t + p))[k] for k, p in enumerate(period)])
-        np.testing.assert_array_equal(now, later)
-    # and not periodic with one slot less (the cycle is not shorter)
-    diffs = sum(
-        int(lights.states(float(t))[k] != lights.states(float(t + period[k] - slot))[k])
-        for t in np.arange(0.3, 60.0, 0.7)
-        for k in range(len(period))
-    )
-    assert diffs > 0
+def test_with_demand_everywhere_every_signal_is_served_in_bounded_time(town) -> None:
+    states = _run(town, 4000, lambda k, g: np.ones(g, bool))
+    longest_phases = max(len(j.phases) for j in town.junctions.values() if j.phases)
+    bound = longest_phases * (CFG.max_green + CFG.yellow + CFG.all_red) + CFG.max_green
+    window = int(bound / DT)
+    green = states == LightState.GREEN
+    for start in range(0, len(states) - window, window // 2):
+        assert green[start : start + window].any(0).all()
 
 
-def test_deterministic_given_rng(town) -> None:
-    a = TrafficLights(town, LightConfig(), np.random.default_rng(9))
-    b = TrafficLights(town, LightConfig(), np.random.default_rng(9))
-    c = TrafficLights(town, LightConfig(), np.random.default_rng(10))
-    ts = np.arange(0.0, 45.0, 0.5)
-    assert all(np.array_equal(a.states(t), b.states(t)) for t in ts)
-    assert any(not np.array_equal(a.states(t), c.states(t)) for t in ts)
+def test_green_rests_without_demand_and_moves_to_demand(town) -> None:
+    quiet = _run(town, 600, lambda k, g: np.zeros(g, bool))
+    assert np.array_equal(quiet[-1], quiet[100])  # nothing changes without demand
+    j = next(j for j in town.junctions.values() if j.phases)
+    target = j.phases[-1][0]
+
+    def only_target(k: int, g: int) -> np.ndarray:
+        d = np.zeros(g, bool)
+        d[target] = True
+        return d
+
+    states = _run(town, 600, only_target)
+    assert states[-1, target] == LightState.GREEN
 
 
-def test_offsets_shared_within_junction(town) -> None:
-    lights = TrafficLights(town, LightConfig(), np.random.default_rng(4))
-    for gids in _groups_by_junction(town).values():
-        assert np.ptp(lights.offset[gids]) == 0.0
+def test_pedestrian_calls_turn_every_approach_red_in_turn(town) -> None:
+    j = next(j for j in town.junctions.values() if j.phases)
+    calls = np.zeros(len(town.light_groups), bool)
+    calls[j.light_groups] = True  # someone waits at every crosswalk of the junction
+    states = _run(town, 1200, lambda k, g: np.zeros(g, bool), ped_call=calls)
+    for approach in {town.light_groups[g].approach for g in j.light_groups}:
+        members = [g for g in j.light_groups if town.light_groups[g].approach == approach]
+        assert (states[:, members] == LightState.RED).all(1).any(), approach
 
 
-def test_town_without_lights_has_empty_state() -> None:
-    town = load_town("Town02")
-
-    class NoLights:
-        light_groups: list = []
-        junctions = {k: type("J", (), {"id": k, "light_groups": []})() for k in town.junctions}
-
-    lights = TrafficLights(NoLights(), LightConfig(), np.random.default_rng(0))  # type: ignore[arg-type]
-    assert lights.states(3.0).shape == (0,)
+def test_deterministic_per_seed(town) -> None:
+    rng_a, rng_b = np.random.default_rng(9), np.random.default_rng(9)
+    a = _run(town, 800, lambda k, g: rng_a.uniform(size=g) < 0.3, seed=4)
+    b = _run(town, 800, lambda k, g: rng_b.uniform(size=g) < 0.3, seed=4)
+    assert np.array_equal(a, b)

@@ -88,13 +88,13 @@ def test_command_on_known_turn(town01, movement: Movement) -> None:
 def test_stop_group_marks_the_stop_line(town01) -> None:
     conn = _signalized_connectors(town01, Movement.STRAIGHT)[0]
     route, pred, _ = _through(town01, conn)
-    approach = town01.lanes[pred]
-    assert approach.light_group >= 0
-    group = town01.light_groups[approach.light_group]
+    assert conn.light_group >= 0  # the signal of this movement, at the approach's stop line
+    group = town01.light_groups[conn.light_group]
+    assert group.movement == Movement.STRAIGHT and conn.id in group.connectors
     marked = np.nonzero(route.stop_group >= 0)[0]
     assert len(marked) == 1
     k = int(marked[0])
-    assert route.stop_group[k] == approach.light_group
+    assert route.stop_group[k] == conn.light_group
     assert not route.junction[k] and route.junction[k + 1]
     # the marked point is on the stop line (within a route step)
     a, b = group.stop_line
@@ -115,7 +115,7 @@ def test_command_matches_connector_movement_everywhere(name: str) -> None:
         at = route.lane == conn.id
         assert set(route.command[at].tolist()) == {int(conn.movement)}, conn.id
         j0 = int(np.argmax(route.junction))
-        assert route.stop_group[j0 - 1] == town.lanes[pred].light_group
+        assert route.stop_group[j0 - 1] == conn.light_group
         if j0 >= LEAD:
             assert route.command[j0 - LEAD] == conn.movement and np.all(route.command[: j0 - LEAD] == 0)
 

@@ -102,7 +102,8 @@ def test_town03_features() -> None:
     five = [j for j, roads in roads_at.items() if len(roads) == 5]
     assert five, {j: len(r) for j, r in roads_at.items()}
     assert any(
-        town.junctions[j].kind == JunctionKind.SIGNALIZED and len(town.junctions[j].light_groups) == 5
+        town.junctions[j].kind == JunctionKind.SIGNALIZED
+        and len({town.light_groups[g].road for g in town.junctions[j].light_groups}) == 5
         for j in five
     )
     # two lanes each way somewhere
@@ -126,7 +127,10 @@ def test_spec_degrees_match_junctions(town) -> None:
         elif degree[node.id] == 2:
             assert j.kind == JunctionKind.CORNER
         else:
-            assert j.kind == JunctionKind.SIGNALIZED and len(j.light_groups) == degree[node.id]
+            assert j.kind == JunctionKind.SIGNALIZED
+            # one signal per (approach, movement): each approach has at least one movement
+            approaches = {town.light_groups[g].road for g in j.light_groups}
+            assert len(approaches) == degree[node.id] and len(j.light_groups) >= degree[node.id]
 
 
 def test_lane_graph(town) -> None:
@@ -261,7 +265,7 @@ def test_town_file_loads_from_path(tmp_path: Path) -> None:
     kinds = {j.id: j.kind for j in town.junctions.values()}
     assert {kinds[k] for k in "CDMN"} == {JunctionKind.SIGNALIZED}
     assert kinds["A"] == kinds["B"] == JunctionKind.CORNER
-    assert all(len(town.junctions[k].light_groups) == 3 for k in "CDMN")
+    assert all(len({town.light_groups[g].road for g in town.junctions[k].light_groups}) == 3 for k in "CDMN")
     assert sorted(lane.index for lane in town.road_lanes() if lane.road == "M-D") == [0, 0, 1, 1]
     assert all(lane.successors for lane in town.lanes)
     assert town.buildings

@@ -361,7 +361,13 @@ def _signal_route(town):
     # centre 3 m before the stop line: the front bumper is 0.75 m before it
     return plan_route(
         town, RouteAnchor(before, lane.length - 3.0), RouteAnchor(after, 10.0)
-    ), lane.light_group
+    ), conn.light_group
+
+
+def _forced(states: np.ndarray, members: list[int], group: int, state: LightState) -> np.ndarray:
+    states[members] = LightState.RED
+    states[group] = state
+    return states
 
 
 @pytest.mark.parametrize("state", [LightState.RED, LightState.GREEN])
@@ -369,13 +375,10 @@ def test_red_light_event(state: LightState) -> None:
     town = load_town("Town02")
     route, group = _signal_route(town)
     w = World(WorldConfig(town="Town02", traffic="empty"), ego_route=route)
-    t = next(
-        t
-        for t in np.arange(0.0, 60.0, DT)
-        if w.lights.states(float(t + DT))[group] == state
-        and w.lights.states(float(t + 2 * DT))[group] == state
-    )
-    w.t = float(t)
+    # force the ego's signal (the lights are actuated): every group of its junction red, or ours green
+    junction = town.light_groups[group].junction
+    members = [g.id for g in town.light_groups if g.junction == junction]
+    w.lights.update = lambda dt, demand, calls: _forced(w.lights.states(), members, group, state)  # type: ignore[method-assign]
     w.speed[0] = 10.0
     events = w.step(np.array([0.0, 0.0, 0.0]))  # 1 m on: the front crosses the stop line
     red = [e for e in events if e.type == EventType.RED_LIGHT]

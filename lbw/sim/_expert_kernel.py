@@ -14,6 +14,8 @@ from numba import njit
 
 BIG = 1e18
 GREEN, YELLOW, RED = 0, 1, 2
+# what binds each vehicle's speed (drive's second output)
+FREE, VEHICLE, PEDESTRIAN, LIGHT, YIELD, BOX, ROUTE_END = 0, 1, 2, 3, 4, 5, 6
 
 
 @njit(cache=True)
@@ -139,7 +141,8 @@ def drive(
     busy: np.ndarray,  # (Z, N)
     params: np.ndarray,  # see lbw.sim.expert._params
 ) -> np.ndarray:
-    """Controls ``(n, 3)`` = (steer, throttle, brake) for each driven row."""
+    """Controls ``(n, 3)`` = (steer, throttle, brake) for each driven row, and what binds each
+    row's speed (FREE, VEHICLE, PEDESTRIAN, LIGHT, YIELD, BOX, ROUTE_END)."""
     (
         horizon_f,
         speed_limit,
@@ -164,6 +167,7 @@ def drive(
     horizon = int(horizon_f)
     n = rows.shape[0]
     out = np.zeros((n, 3))
+    why = np.zeros(n, np.int64)
     for i in range(n):
         r = rows[i]
         v = speed[r]
@@ -178,6 +182,7 @@ def drive(
         v_des = max(v_des, 0.5)
         gap = gap_in[i]
         obst_v = speed[blocker[i]] if blocker[i] >= 0 else 0.0
+        reason = FREE if gap >= BIG else (VEHICLE if blocker[i] >= 0 else PEDESTRIAN)
         slow_leader = blocker[i] >= 0 and obst_v < 2.0
         in_junction = route_junction[r, _window_index(progress[r], size[r], 0)]
         seen_junction = False
@@ -197,6 +202,7 @@ def drive(
                     if max(d_line, 0.0) < gap:
                         gap = max(d_line, 0.0)
                         obst_v = 0.0
+                        reason = LIGHT
             # roundabout entry: wait while the yield zone holds another vehicle
             z = route_yield[r, j]
             if z >= 0 and not yield_found and d_line > -0.5:
@@ -209,6 +215,7 @@ def drive(
                 if occupied and max(d_line, 0.0) < gap:
                     gap = max(d_line, 0.0)
                     obst_v = 0.0
+                    reason = YIELD
             # junction entry and exit along the window
             jn = route_junction[r, j]
             if jn and not seen_junction:
@@ -221,11 +228,14 @@ def drive(
             if gap + half < exit_d + box_room and max(entry_d, 0.0) < gap:
                 gap = max(entry_d, 0.0)
                 obst_v = 0.0
+                reason = BOX
         # the end of the route (the ego's goal)
         ge = size[r] - 1 - progress[r] - half + 2.0
         if ge < gap:
             gap = max(ge, 0.0)
             obst_v = 0.0
+            reason = ROUTE_END
+        why[i] = reason
         # IDM
         s_star = max(min_gap + v * headway + v * (v - obst_v) / (2.0 * math.sqrt(accel * comfort)), min_gap)
         inter = (s_star / max(gap, 0.05)) ** 2 if gap < BIG else 0.0
@@ -250,4 +260,4 @@ def drive(
             out[i, 2] = min(max(-a / max_brake, 0.0), 1.0)
             if v < 0.05:
                 out[i, 2] = 1.0
-    return out
+    return out, why

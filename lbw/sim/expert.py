@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lbw.sim._expert_kernel import corridor_gaps, drive, zone_busy
+from lbw.sim._expert_kernel import VEHICLE, corridor_gaps, drive, zone_busy
 from lbw.sim.routes_table import RouteTable
 from lbw.sim.vehicles import VehicleParams
 
@@ -29,8 +29,8 @@ class ExpertConfig:
     horizon: int = 40  # [route points] look-ahead window (ROUTE_SPACING m each)
     accel: float = 2.0  # [m/s^2] IDM maximum acceleration
     comfort_decel: float = 3.0  # [m/s^2] IDM comfortable deceleration
-    headway: float = 1.2  # [s] IDM time headway
-    min_gap: float = 2.5  # [m] IDM standstill gap
+    headway: float = 1.0  # [s] IDM time headway
+    min_gap: float = 2.0  # [m] IDM standstill gap
     vehicle_corridor: float = 1.8  # [m] obstacle points closer than this to the route block it
     pedestrian_corridor: float = 2.6  # [m]
     stop_margin: float = 1.0  # [m] front bumper stops this far before a stop line
@@ -87,8 +87,10 @@ def expert_controls(
     speed_limit: float,
     vp: VehicleParams,
     cfg: ExpertConfig,
-) -> np.ndarray:
-    """Controls ``(len(rows), 3)`` = (steer, throttle, brake) for the vehicles ``rows``."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Controls ``(len(rows), 3)`` = (steer, throttle, brake) for the vehicles ``rows``, what binds
+    each one's speed (the ``_expert_kernel`` reason codes: free, vehicle, pedestrian, light,
+    yield, box, route end) and the vehicle it follows (-1 if none)."""
     rows = np.ascontiguousarray(rows, dtype=np.int64)
     pose = inputs.pose
     nv = len(pose)
@@ -116,7 +118,7 @@ def expert_controls(
         cfg.yield_radius,
     )
     lights = inputs.light_states.astype(np.int64) if inputs.light_states.size else np.zeros(1, np.int64)
-    return drive(
+    controls, reason = drive(
         rows,
         pose,
         inputs.speed,
@@ -133,3 +135,4 @@ def expert_controls(
         busy,
         _params(speed_limit, vp, cfg),
     )
+    return controls, reason, np.where(reason == VEHICLE, blocker, -1)

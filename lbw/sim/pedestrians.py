@@ -57,7 +57,11 @@ class Pedestrians:
             self.ends.append(np.array(sorted(rows), dtype=np.float64).reshape(-1, 3))
         self._cross_a = np.array([c.points[0] for c in town.crossings]).reshape(-1, 2)
         self._cross_b = np.array([c.points[1] for c in town.crossings]).reshape(-1, 2)
-        self._cross_group = np.array([c.light_group for c in town.crossings], np.int64)
+        # the light groups gating each crossing, padded with -1: (C, max groups)
+        width = max([len(c.light_groups) for c in town.crossings] + [1])
+        self._cross_groups = np.full((len(town.crossings), width), -1, np.int64)
+        for c in town.crossings:
+            self._cross_groups[c.id, : len(c.light_groups)] = c.light_groups
         n = count if rings else 0
         weights = self.ring_len / self.ring_len.sum() if rings else None
         self.ring = rng.choice(len(rings), size=n, p=weights) if n else np.zeros(0, np.int64)
@@ -162,6 +166,13 @@ class Pedestrians:
         else:
             self._retarget(i)
 
+    def crossing_calls(self, num_groups: int) -> np.ndarray:
+        """``(G,)`` bool: someone waits at a crosswalk gated by that light group."""
+        calls = np.zeros(num_groups, bool)
+        groups = self._cross_groups[self.crossing[self.mode == PedMode.WAIT]].ravel()
+        calls[groups[groups >= 0]] = True
+        return calls
+
     def obstacle_points(self) -> tuple[np.ndarray, np.ndarray]:
         """Points drivers must keep out of, with the pedestrian each belongs to: every
         pedestrian's position, plus the whole crossing of those on one (a driver stops before an
@@ -192,7 +203,7 @@ class Pedestrians:
         if idx.size == 0:
             return
         c = self.crossing[idx]
-        group = self._cross_group[c]
+        groups = self._cross_groups[c]  # (k, width)
         if len(vehicle_points):
             a, b = self._cross_a[c][:, None, :], self._cross_b[c][:, None, :]
             ab = b - a
@@ -201,12 +212,13 @@ class Pedestrians:
             d = np.sqrt(((a + t[..., None] * ab - p) ** 2).sum(-1)).min(1)  # vehicle to crossing [m]
         else:
             d = np.full(len(idx), np.inf)
-        signal_ok = (
-            (group >= 0) & (light_states[np.maximum(group, 0)] == RED) & (d >= self.config.signal_gap_radius)
-            if light_states.size
-            else np.zeros(len(idx), bool)
-        )
-        gap_ok = (group < 0) & (d >= self.config.gap_radius)
+        signalled = groups[:, 0] >= 0
+        if light_states.size:
+            all_red = ((groups < 0) | (light_states[np.maximum(groups, 0)] == RED)).all(1)
+        else:
+            all_red = np.ones(len(idx), bool)
+        signal_ok = signalled & all_red & (d >= self.config.signal_gap_radius)
+        gap_ok = ~signalled & (d >= self.config.gap_radius)
         go = idx[signal_ok | gap_ok]
         self.mode[go] = PedMode.CROSS
         self.cross_t[go] = 0.0

@@ -128,10 +128,9 @@ def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | 
     # stop lines / yield points: the first point of a junction passage after a road lane
     for k in range(1, n):
         if junction[k] and not junction[k - 1]:
-            prev_lane = town.lanes[int(lane[k - 1])]
-            if prev_lane.light_group >= 0:
-                stop_group[k - 1] = prev_lane.light_group
             conn = town.lanes[int(lane[k])]
+            if conn.light_group >= 0:
+                stop_group[k - 1] = conn.light_group
             if conn.yield_zone >= 0:
                 yield_zone[k - 1] = conn.yield_zone
     # commands: per junction passage, by heading change between its road lanes

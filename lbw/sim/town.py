@@ -50,8 +50,8 @@ class Lane:
     index: int = 0  # 0 = the lane next to the road's centre line
     junction: str | None = None  # junction id for CONNECTOR and RING lanes
     movement: Movement = Movement.FOLLOW
-    light_group: int = -1  # for ROAD lanes ending at a signalized stop line
-    yield_zone: int = -1  # roundabout entries and permissive left turns: zone to see free first
+    light_group: int = -1  # for CONNECTOR lanes of a signalized junction: the signal they obey
+    yield_zone: int = -1  # roundabout entries: the zone to see free of moving vehicles first
     successors: list[int] = field(default_factory=list)
     predecessors: list[int] = field(default_factory=list)
 
@@ -100,18 +100,22 @@ class Junction:
     kind: JunctionKind
     center: np.ndarray  # (2,) [m]
     polygon: np.ndarray  # (P, 2) outline of the junction area
-    light_groups: list[int] = field(default_factory=list)  # in phase order
+    light_groups: list[int] = field(default_factory=list)  # one per (approach, movement)
+    phases: list[list[int]] = field(default_factory=list)  # conflict-free sets of light groups
     radius: float = 0.0  # roundabout ring radius [m]
 
 
 @dataclass
 class LightGroup:
-    """The traffic light of one approach (all inbound lanes of one road) at a junction."""
+    """The signal of one movement (left, right, straight) of one approach at a junction. The
+    approach's movements share its stop line; conflict-free groups share phases."""
 
     id: int
     junction: str
-    road: str
-    order: int  # the phase in the junction's cycle (opposite approaches share a phase)
+    road: str  # the approach
+    approach: int  # index of the approach at its junction (by heading)
+    movement: Movement
+    connectors: tuple[int, ...]  # the connector lanes it controls
     stop_line: np.ndarray  # (2, 2) segment across the inbound lanes [m]
     position: np.ndarray  # (2,) where the light head stands [m]
     heading: float  # direction of travel of the approach [rad]
@@ -119,14 +123,15 @@ class LightGroup:
 
 @dataclass
 class Crossing:
-    """A place where pedestrians cross a road: a crosswalk (gated by a light group, or by a gap in
-    traffic when ``light_group == -1``) or an unmarked mid-block crossing (``marked == False``)."""
+    """A place where pedestrians cross a road: a crosswalk (gated by its approach's light groups:
+    it opens when all are red; by a gap in traffic when there are none) or an unmarked mid-block
+    crossing (``marked == False``)."""
 
     id: int
     points: np.ndarray  # (2, 2) from one sidewalk ring to another [m]
     rings: tuple[int, int]
     ring_s: tuple[float, float]
-    light_group: int
+    light_groups: tuple[int, ...]
     marked: bool
 
 

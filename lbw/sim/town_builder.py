@@ -47,8 +47,7 @@ RING_APPROACH = 6.0  # [m] from the ring's outer edge to an arm's yield line
 STRAIGHT_LIMIT = math.radians(30)
 UTURN_LIMIT = math.radians(150)
 YIELD_LOOKBACK = 22.0  # [m] of ring upstream of a merge that must be free
-OPPOSITE_TOLERANCE = math.radians(30)  # approaches this close to opposite share a signal phase
-OPPOSING_LOOKBACK = 35.0  # [m] of the opposite approach a permissive left turn must see free
+CONFLICT_DISTANCE = 2.5  # [m] paths through a junction closer than this never share a green
 GRID_RES = 0.25  # [m / cell] look-up rasters
 JAYWALK_MIN_ROAD = 45.0  # [m] roads at least this long get a mid-block crossing
 
@@ -215,16 +214,8 @@ class _Builder:
         junction = Junction(node_id, kind, np.array(self.nodes[node_id].xy), np.zeros((0, 2)))
         connector_points = []
         order = sorted(roads, key=lambda r: self.arm_heading(node_id, r))
-        phase_of, partner = self.phases(node_id, order)
-        left_turns: list[tuple[Lane, RoadSpec]] = []
-        for road_in in order:
+        for approach, road_in in enumerate(order):
             ins = self.ends[(road_in.id, node_id)]["in"]
-            group = -1
-            if kind == JunctionKind.SIGNALIZED:
-                group = self.add_light_group(node_id, road_in, phase_of[road_in.id], ins)
-                junction.light_groups.append(group)
-            for lane_id in ins:
-                self.lanes[lane_id].light_group = group
             h_in = float(self.lanes[ins[0]].heading_at(self.lanes[ins[0]].length))
             exits: list[tuple[Movement, list[int]]] = []
             for road_out in roads:
@@ -234,49 +225,21 @@ class _Builder:
                 mv = _movement(h_in, float(self.lanes[outs[0]].heading_at(0.0)))
                 if mv is not None:
                     exits.append((Movement.FOLLOW if kind == JunctionKind.CORNER else mv, outs))
+            by_movement: dict[Movement, list[int]] = defaultdict(list)
             for i, lane_in_id in enumerate(ins):
                 for mv, outs, j in self.lane_exits(i, len(ins), exits):
                     connector_points.append(self.add_connector(node_id, lane_in_id, outs[j], mv, i))
-                    if mv == Movement.LEFT and road_in.id in partner:
-                        left_turns.append((self.lanes[-1], partner[road_in.id]))
-        for connector, opposite in left_turns:
-            connector.yield_zone = self.opposing_zone(node_id, opposite)
+                    by_movement[mv].append(len(self.lanes) - 1)
+            if kind == JunctionKind.SIGNALIZED:
+                for mv in sorted(by_movement):
+                    group = self.add_light_group(node_id, road_in, approach, mv, ins, by_movement[mv])
+                    junction.light_groups.append(group)
+        if kind == JunctionKind.SIGNALIZED:
+            junction.phases = self.phases(junction.light_groups)
         pts = np.vstack(connector_points)
         hull = shapely.MultiPoint(pts).convex_hull.buffer(self.w / 2)
         junction.polygon = np.asarray(hull.exterior.coords)[:-1]
         self.junctions[node_id] = junction
-
-    def phases(self, node_id: str, order: list[RoadSpec]) -> tuple[dict[str, int], dict[str, RoadSpec]]:
-        """Signal phases of a junction: opposite approaches (headings within 30 deg of opposite)
-        share a phase, the rest get one each. Returns the phase of every approach and, for those
-        sharing, the opposite approach (their left turns yield to it)."""
-        heading = {r.id: self.arm_heading(node_id, r) for r in order}
-        phase_of: dict[str, int] = {}
-        partner: dict[str, RoadSpec] = {}
-        for r in order:
-            if r.id in phase_of:
-                continue
-            phase = len(set(phase_of.values()))
-            phase_of[r.id] = phase
-            for q in order:
-                opposite = abs(float(wrap_angle(heading[q.id] - heading[r.id]))) > math.pi - OPPOSITE_TOLERANCE
-                if q.id not in phase_of and opposite:
-                    phase_of[q.id] = phase
-                    partner[r.id], partner[q.id] = q, r
-                    break
-        return phase_of, partner
-
-    def opposing_zone(self, node_id: str, opposite: RoadSpec) -> int:
-        """A yield zone over the opposite approach's last metres and its paths through the
-        junction: a permissive left turn waits while a vehicle is there."""
-        pts = []
-        for lane_id in self.ends[(opposite.id, node_id)]["in"]:
-            lane = self.lanes[lane_id]
-            pts.append(lane.points[lane.s >= lane.length - OPPOSING_LOOKBACK][::2])
-            for c in lane.successors:
-                pts.append(self.lanes[c].points[::2])
-        self.yield_zones.append(np.vstack(pts))
-        return len(self.yield_zones) - 1
 
     @staticmethod
     def lane_exits(
@@ -308,7 +271,10 @@ class _Builder:
         self.link(c.id, lane_out_id)
         return pts
 
-    def add_light_group(self, node_id: str, road: RoadSpec, order: int, ins: list[int]) -> int:
+    def add_light_group(
+        self, node_id: str, road: RoadSpec, approach: int, mv: Movement, ins: list[int], connectors: list[int]
+    ) -> int:
+        """A signal for one movement of one approach; the approach's movements share a stop line."""
         ends = np.array([self.lanes[i].points[-1] for i in ins])
         heading = float(self.lanes[ins[0]].heading_at(self.lanes[ins[0]].length))
         normal = np.array([-math.sin(heading), math.cos(heading)])
@@ -316,10 +282,51 @@ class _Builder:
         a = ends[0] + normal * half  # left edge of the innermost lane
         b = ends[-1] - normal * half
         pos = b - normal * 1.0  # light head on the right kerb
-        g = LightGroup(len(self.light_groups), node_id, road.id, order, np.array([a, b]), pos, heading)
+        g = LightGroup(len(self.light_groups), node_id, road.id, approach, mv, tuple(connectors), np.array([a, b]), pos, heading)
         self.light_groups.append(g)
-        self.markings.append((np.array([a, b]), "solid"))
+        for c in connectors:
+            self.lanes[c].light_group = g.id
+        if not any(x.junction == node_id and x.road == road.id for x in self.light_groups[:-1]):
+            self.markings.append((np.array([a, b]), "solid"))
         return g.id
+
+    def phases(self, groups: list[int]) -> list[list[int]]:
+        """Conflict-free signal phases over a junction's movement groups. Two groups of different
+        approaches conflict when their paths come within ``CONFLICT_DISTANCE`` or merge into the
+        same lane. Each phase starts from a group not yet served and takes, in order, every group
+        compatible with all its members; phases are numbered in that order. Every approach is all
+        red in at least one phase, so its crosswalk opens."""
+        lines = {g: [LineString(self.lanes[c].points) for c in self.light_groups[g].connectors] for g in groups}
+        exits = {g: {self.lanes[c].successors[0] for c in self.light_groups[g].connectors} for g in groups}
+
+        def conflict(g: int, h: int) -> bool:
+            if self.light_groups[g].approach == self.light_groups[h].approach:
+                return False
+            if exits[g] & exits[h]:
+                return True
+            return any(a.distance(b) < CONFLICT_DISTANCE for a in lines[g] for b in lines[h])
+
+        phases: list[list[int]] = []  # each starts with the group it was built for
+        served: set[int] = set()
+        for g in groups:
+            if g in served:
+                continue
+            phase = [g]
+            for h in groups:
+                if h not in phase and not any(conflict(h, m) for m in phase):
+                    phase.append(h)
+            phases.append(phase)
+            served.update(phase)
+        # pedestrians cross an approach while all its signals are red: give each approach a phase
+        # in which it is all red, taking it out of a phase that was not built for it
+        approach = {g: self.light_groups[g].approach for g in groups}
+        for a in sorted(set(approach.values())):
+            if any(all(approach[g] != a for g in phase) for phase in phases):
+                continue
+            spare = [phase for phase in phases if approach[phase[0]] != a]
+            if spare:
+                spare[-1][:] = [g for g in spare[-1] if approach[g] != a]
+        return [sorted(phase) for phase in phases]
 
     def build_roundabout(self, node_id: str) -> None:
         node = self.nodes[node_id]
@@ -422,13 +429,13 @@ class _Builder:
             q = ring_lines[k].interpolate(s)
             return k, float(s), np.array([q.x, q.y])
 
-        def add(center: np.ndarray, heading: float, half: float, group: int, marked: bool) -> None:
+        def add(center: np.ndarray, heading: float, half: float, groups: tuple[int, ...], marked: bool) -> None:
             normal = np.array([-math.sin(heading), math.cos(heading)])
             ka, sa, pa = snap(center + normal * half)
             kb, sb, pb = snap(center - normal * half)
             if ka == kb or np.linalg.norm(pa - pb) > 2 * half + 4:
                 return
-            out.append(Crossing(len(out), np.array([pa, pb]), (ka, kb), (sa, sb), group, marked))
+            out.append(Crossing(len(out), np.array([pa, pb]), (ka, kb), (sa, sb), groups, marked))
 
         sw = self.spec.sidewalk_width
         for (road_id, node_id), dist in self.crosswalk_at.items():
@@ -437,8 +444,8 @@ class _Builder:
             s = polyline_lengths(ref)
             c = np.array([np.interp(dist, s, ref[:, 0]), np.interp(dist, s, ref[:, 1])])
             h = _heading_out(ref[int(np.searchsorted(s, dist)) :])
-            group = next((g.id for g in self.light_groups if g.junction == node_id and g.road == road_id), -1)
-            add(c, h, self.half_width(road) + sw / 2, group, True)
+            groups = tuple(g.id for g in self.light_groups if g.junction == node_id and g.road == road_id)
+            add(c, h, self.half_width(road) + sw / 2, groups, True)
         for road in self.spec.roads:
             ref = self.ref[road.id]
             s = polyline_lengths(ref)
@@ -447,7 +454,7 @@ class _Builder:
             mid = s[-1] / 2
             c = np.array([np.interp(mid, s, ref[:, 0]), np.interp(mid, s, ref[:, 1])])
             h = _heading_out(ref[int(np.searchsorted(s, mid)) :])
-            add(c, h, self.half_width(road) + sw / 2, -1, False)
+            add(c, h, self.half_width(road) + sw / 2, (), False)
         return out
 
 

@@ -18,8 +18,9 @@ import pymunk.batch as pmb
 import shapely
 
 from lbw.geometry import box_corners, segments_intersect, wrap_angle
+from lbw.sim._expert_kernel import LIGHT as REASON_LIGHT
 from lbw.sim.expert import ExpertConfig, ExpertInputs, expert_controls
-from lbw.sim.lights import LightConfig, TrafficLights
+from lbw.sim.lights import LightConfig, LightState, TrafficLights
 from lbw.sim.pedestrians import PedestrianConfig, Pedestrians
 from lbw.sim.planner import NoRouteError, Route, RouteAnchor, build_route, plan_lanes
 from lbw.sim.routes_table import CAPACITY, RouteTable
@@ -96,7 +97,7 @@ class WorldConfig:
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     lights: LightConfig = field(default_factory=LightConfig)
     pedestrians: PedestrianConfig = field(default_factory=PedestrianConfig)
-    stuck_after: float = 60.0  # [s] a background vehicle stopped this long (not at a red) respawns
+    stuck_after: float = 30.0  # [s] a background vehicle stopped this long, not queued for a red light, respawns
     goal_radius: float = 5.0  # [m]
 
 
@@ -125,13 +126,15 @@ class World:
         self.pose = np.zeros((n, 3))
         self.speed = np.zeros(n)
         self.control = np.zeros((n, 3))
+        self.expert_reason = np.zeros(n, np.int64)  # what binds each expert-driven vehicle's speed
+        self.expert_leader = np.full(n, -1, np.int64)  # the vehicle it follows, -1 if none
         self.routes = RouteTable(n, max(CAPACITY, len(ego_route) + 1) if ego_route is not None else CAPACITY)
         self.stopped_for = np.zeros(n)
         self.t = 0.0
         self.step_count = 0
         self.respawns = 0
         self.lights = TrafficLights(self.town, config.lights, self.rng)
-        self.light_states = self.lights.states(0.0)
+        self.light_states = self.lights.states()
         self._road_lanes = [lane.id for lane in self.town.lanes if lane.kind == LaneKind.ROAD]
         if self.has_ego:
             assert ego_route is not None
@@ -147,6 +150,12 @@ class World:
             else np.zeros(0, np.int64)
         )
         self._build_space(vp)
+        # one stop line per approach, shared by its movement signals
+        by_line: dict[tuple[str, str], list[int]] = {}
+        for g in self.town.light_groups:
+            by_line.setdefault((g.junction, g.road), []).append(g.id)
+        self._stop_line_groups = list(by_line.values())
+        self._stop_lines = np.array([self.town.light_groups[m[0]].stop_line for m in self._stop_line_groups]).reshape(-1, 2, 2)
         self.events: list[Event] = []
         self._pending: list[Event] = []
         self.ego_prev_front = self._front(0) if self.has_ego else None
@@ -320,7 +329,7 @@ class World:
         vp = cfg.vehicle
         rows = np.arange(int(self.has_ego and ego_control is not None), self.n)
         if rows.size:
-            self.control[rows] = expert_controls(
+            self.control[rows], self.expert_reason[rows], self.expert_leader[rows] = expert_controls(
                 rows, self.expert_inputs(), self.routes, self.town.speed_limit, vp, cfg.expert
             )
         if self.has_ego and ego_control is not None:
@@ -328,7 +337,7 @@ class World:
         self.pose[:], self.speed[:] = step_bicycle(self.pose, self.speed, self.control, DT, vp)
         self.t += DT
         self.step_count += 1
-        self.light_states = self.lights.states(self.t)
+        self.light_states = self.lights.update(DT, self._light_demand(), self.peds.crossing_calls(len(self.light_states)))
         self.peds.step(DT, self.light_states, self.vehicle_points())
         self.routes.update_progress(np.arange(self.n), self.pose[:, :2])
         self._sync_space()
@@ -354,13 +363,7 @@ class World:
         prev = self.ego_prev_front
         self.ego_prev_front = front
         if prev is not None and self.town.light_groups:
-            lines = np.stack([g.stop_line for g in self.town.light_groups])
-            crossed = segments_intersect(prev[None], front[None], lines[:, 0], lines[:, 1])
-            for gid in np.nonzero(crossed)[0]:
-                g = self.town.light_groups[int(gid)]
-                along = np.cos(self.pose[0, 2] - g.heading) > 0.3
-                if along and self.light_states[gid] == 2:
-                    out.append(Event(EventType.RED_LIGHT, 0, int(gid), self.step_count))
+            out.extend(self._red_light_events(prev, front))
         if self.ego_route is not None:
             goal = self.ego_route.xy[-1]
             # near the goal *and* near the route's end: a route may pass close to its goal earlier
@@ -369,12 +372,34 @@ class World:
                 out.append(Event(EventType.GOAL_REACHED, 0, step=self.step_count))
         return out
 
+    def _red_light_events(self, prev: np.ndarray, front: np.ndarray) -> list[Event]:
+        """The ego's front bumper crossed a stop line against a red light. The signal that applies
+        is the one of the ego's route movement there; off the route, the approach's most
+        permissive one."""
+        groups = self.town.light_groups
+        lines = self._stop_lines
+        crossed = segments_intersect(prev[None], front[None], lines[:, 0], lines[:, 1])
+        out = []
+        k = int(np.floor(self.routes.progress[0]))
+        near = self.routes.stop_group[0, max(k - 4, 0) : k + 4]
+        route_groups = set(near[near >= 0].tolist())
+        for line in np.nonzero(crossed)[0]:
+            members = self._stop_line_groups[int(line)]
+            if np.cos(self.pose[0, 2] - groups[members[0]].heading) <= 0.3:
+                continue  # crossing it backwards or sideways
+            mine = [g for g in members if g in route_groups]
+            state = min(int(self.light_states[g]) for g in (mine or members))
+            if state == LightState.RED:
+                out.append(Event(EventType.RED_LIGHT, 0, (mine or members)[0], self.step_count))
+        return out
+
     def _maintain_background(self) -> None:
         first = int(self.has_ego)
         if first >= self.n:
             return
         bg = slice(first, self.n)
-        self.stopped_for[bg] = np.where(self.speed[bg] < 0.1, self.stopped_for[bg] + DT, 0.0)
+        stuck = (self.speed < 0.1) & ~self._queued_for_light()
+        self.stopped_for[bg] = np.where(stuck[bg], self.stopped_for[bg] + DT, 0.0)
         remaining = self.routes.remaining()
         for i in np.nonzero(remaining[bg] < EXTEND_BELOW)[0] + first:
             lane = int(self.routes.last_lane[i])
@@ -385,6 +410,28 @@ class World:
             self.routes.extend(int(i), route)
         for i in np.nonzero(self.stopped_for[bg] > self.config.stuck_after)[0] + first:
             self._respawn(int(i))
+
+    def _light_demand(self, reach: int = 40) -> np.ndarray:
+        """``(G,)``: some vehicle's route reaches the group's stop line within ``reach`` metres."""
+        demand = np.zeros(len(self.light_states), bool)
+        if demand.size == 0:
+            return demand
+        rows = np.arange(self.n)
+        idx, _ = self.routes.window(rows, reach)
+        groups = self.routes.stop_group[rows[:, None], idx]
+        ahead = groups >= 0
+        first = groups[rows, ahead.argmax(1)]
+        demand[first[ahead.any(1)]] = True
+        return demand
+
+    def _queued_for_light(self) -> np.ndarray:
+        """``(N,)``: the vehicle waits at a red light, or in a queue whose head does. Such waits
+        are traffic, not deadlock; a queue that loops back on itself is deadlock."""
+        head = np.arange(self.n)
+        for _ in range(32):
+            leader = self.expert_leader[head]
+            head = np.where(leader >= 0, leader, head)
+        return self.expert_reason[head] == REASON_LIGHT
 
     def _respawn(self, i: int) -> None:
         """Resolve a deadlock: move a stuck background vehicle to a free spot away from the ego."""
