@@ -72,7 +72,11 @@ def test_simultaneous_greens_never_conflict(town) -> None:
 def test_transitions_green_yellow_red_and_clearance(town) -> None:
     rng = np.random.default_rng(2)
     states = _run(town, 3000, lambda k, g: rng.uniform(size=g) < 0.5)
-    allowed = {(LightState.GREEN, LightState.YELLOW), (LightState.YELLOW, LightState.RED), (LightState.RED, LightState.GREEN)}
+    allowed = {
+        (LightState.GREEN, LightState.YELLOW),
+        (LightState.YELLOW, LightState.RED),
+        (LightState.RED, LightState.GREEN),
+    }
     for g in range(states.shape[1]):
         seq = states[:, g]
         for c in np.nonzero(seq[1:] != seq[:-1])[0]:

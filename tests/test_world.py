@@ -13,7 +13,7 @@ from lbw.geometry import box_corners
 from lbw.sim.lights import LightState
 from lbw.sim.planner import RouteAnchor, plan_route
 from lbw.sim.town import JunctionKind, LaneKind, load_town
-from lbw.sim.world import DT, Event, EventType, World, WorldConfig
+from lbw.sim.world import Event, EventType, World, WorldConfig
 
 BRAKE = np.array([0.0, 0.0, 1.0])
 

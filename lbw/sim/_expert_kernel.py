@@ -261,3 +261,66 @@ def drive(
             if v < 0.05:
                 out[i, 2] = 1.0
     return out, why
+
+
+@njit(cache=True)
+def queue_heads(leader: np.ndarray) -> np.ndarray:
+    """Follow each vehicle's leader chain to its head (a loop stops where it closes)."""
+    n = leader.shape[0]
+    head = np.empty(n, np.int64)
+    for i in range(n):
+        h = i
+        for _ in range(n):
+            nxt = leader[h]
+            if nxt < 0 or nxt == i:
+                break
+            h = nxt
+        head[i] = h
+    return head
+
+
+@njit(cache=True)
+def project_progress(
+    xy: np.ndarray, route_xy: np.ndarray, progress: np.ndarray, size: np.ndarray, back: int, ahead: int
+) -> np.ndarray:
+    """Move each vehicle's route progress [points] to its projection on the nearest route segment
+    within ``[progress - back, progress + ahead)`` (never more than ``back`` points backwards);
+    returns the distance [m] to the route."""
+    n = xy.shape[0]
+    dist = np.empty(n)
+    for i in range(n):
+        base = int(math.floor(progress[i]))
+        last = size[i] - 1
+        best, best_p = BIG, progress[i]
+        for k in range(base - back, base + ahead):
+            a = min(max(k, 0), last)
+            b = min(a + 1, last)
+            ax, ay = route_xy[i, a, 0], route_xy[i, a, 1]
+            abx, aby = route_xy[i, b, 0] - ax, route_xy[i, b, 1] - ay
+            den = abx * abx + aby * aby
+            t = 0.0
+            if den > 1e-12:
+                t = min(max(((xy[i, 0] - ax) * abx + (xy[i, 1] - ay) * aby) / den, 0.0), 1.0)
+            d = math.hypot(xy[i, 0] - ax - t * abx, xy[i, 1] - ay - t * aby)
+            if d < best:
+                best = d
+                best_p = a + (t if b > a else 0.0)
+        progress[i] = max(best_p, progress[i] - back)
+        dist[i] = best
+    return dist
+
+
+@njit(cache=True)
+def light_demand(
+    route_stop: np.ndarray, progress: np.ndarray, size: np.ndarray, reach: int, num_groups: int
+) -> np.ndarray:
+    """``(G,)``: some vehicle's route reaches the group's stop line within ``reach`` points."""
+    demand = np.zeros(num_groups, np.bool_)
+    for i in range(progress.shape[0]):
+        base = int(math.floor(progress[i]))
+        for k in range(reach):
+            g = route_stop[i, min(base + k, size[i] - 1)]
+            if g >= 0:
+                demand[g] = True
+                break
+    return demand

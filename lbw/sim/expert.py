@@ -45,6 +45,7 @@ class ExpertInputs:
 
     pose: np.ndarray  # (N, 3) all vehicles
     speed: np.ndarray  # (N,) [m/s]
+    vehicle_points: np.ndarray  # (3N, 2) front, centre and rear points of every vehicle
     ped_points: np.ndarray  # (Q, 2) pedestrian obstacle points (positions, occupied crossings)
     ped_owner: np.ndarray  # (Q,) pedestrian of each point
     light_states: np.ndarray  # (G,) LightState
@@ -94,8 +95,7 @@ def expert_controls(
     rows = np.ascontiguousarray(rows, dtype=np.int64)
     pose = inputs.pose
     nv = len(pose)
-    fwd = np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])], -1) * (vp.length / 2 - 0.3)
-    pts = np.concatenate([pose[:, :2] + fwd, pose[:, :2], pose[:, :2] - fwd, inputs.ped_points])
+    pts = np.concatenate([inputs.vehicle_points, inputs.ped_points])
     owner = np.concatenate([np.tile(np.arange(nv), 3), -1 - inputs.ped_owner.astype(np.int64)])
     gap, blocker = corridor_gaps(
         rows,

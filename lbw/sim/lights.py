@@ -17,6 +17,7 @@ import enum
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from lbw.sim.town import Town
 
@@ -25,12 +26,6 @@ class LightState(enum.IntEnum):
     GREEN = 0
     YELLOW = 1
     RED = 2
-
-
-class _Stage(enum.IntEnum):
-    GREEN = 0
-    YELLOW = 1
-    ALL_RED = 2
 
 
 @dataclass(frozen=True)
@@ -46,57 +41,104 @@ class TrafficLights:
 
     def __init__(self, town: Town, config: LightConfig, rng: np.random.Generator):
         self.config = config
-        self.phases = [[np.array(p, np.int64) for p in j.phases] for j in town.junctions.values() if j.phases]
+        junctions = [j for j in town.junctions.values() if j.phases]
         self.num_groups = len(town.light_groups)
-        self.active = [int(rng.integers(len(p))) for p in self.phases]  # a random start
-        self.next = list(self.active)
-        self.stage = [_Stage.GREEN] * len(self.phases)
-        self.timer = [float(rng.uniform(0, config.min_green)) for _ in self.phases]
+        phases = [p for j in junctions for p in j.phases]
+        # member[p, g]: phase p (all junctions' phases, concatenated) gives group g the green
+        self.member = np.zeros((len(phases), max(self.num_groups, 1)), np.bool_)
+        for k, p in enumerate(phases):
+            self.member[k, p] = True
+        counts = np.array([len(j.phases) for j in junctions], np.int64)
+        self.first_phase = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self.num_phases = counts
+        self.active = np.array([int(rng.integers(n)) for n in counts], np.int64)  # a random start
+        self.next = self.active.copy()
+        self.stage = np.zeros(len(junctions), np.int64)  # per junction: 0 green, 1 yellow, 2 all-red
+        self.timer = np.array([float(rng.uniform(0, config.min_green)) for _ in junctions])
         self._states = np.full(self.num_groups, LightState.RED, np.int8)
-        self._refresh()
+        self._params = np.array([config.min_green, config.max_green, config.yellow, config.all_red])
+        _refresh(self.member, self.first_phase, self.active, self.next, self.stage, self._states)
 
     def states(self) -> np.ndarray:
         """``(G,)`` int8 :class:`LightState` of every group."""
         return self._states
 
-    def _refresh(self) -> None:
-        self._states[:] = LightState.RED
-        for phases, k, q, stage in zip(self.phases, self.active, self.next, self.stage, strict=True):
-            if stage == _Stage.GREEN:
-                self._states[phases[k]] = LightState.GREEN
-                continue
-            kept = np.intersect1d(phases[k], phases[q])
-            if stage == _Stage.YELLOW:
-                self._states[phases[k]] = LightState.YELLOW
-            self._states[kept] = LightState.GREEN
-
     def update(self, dt: float, demand: np.ndarray, ped_call: np.ndarray) -> np.ndarray:
         """Advance by ``dt`` [s]. ``demand`` ``(G,)`` bool: a vehicle approaches the group's stop
         line; ``ped_call`` ``(G,)`` bool: a pedestrian waits to cross that group's approach (which
         needs it red). Returns the new states."""
-        c = self.config
-        for j, phases in enumerate(self.phases):
-            self.timer[j] += dt
-            t, k, stage = self.timer[j], self.active[j], self.stage[j]
-            if stage == _Stage.GREEN:
-                if t < c.min_green:
-                    continue
-                current = phases[k]
-                n = len(phases)
-                called = current[ped_call[current]]  # green signals a pedestrian waits to see red
-                waiting = [
-                    (k + step) % n
-                    for step in range(1, n)
-                    if demand[np.setdiff1d(phases[(k + step) % n], current)].any()
-                    or np.setdiff1d(called, phases[(k + step) % n]).size
-                ]
-                if waiting and (not demand[current].any() or t >= c.max_green):
-                    self.next[j] = waiting[0]
-                    self.stage[j], self.timer[j] = _Stage.YELLOW, 0.0
-            elif stage == _Stage.YELLOW and t >= c.yellow:
-                self.stage[j], self.timer[j] = _Stage.ALL_RED, 0.0
-            elif stage == _Stage.ALL_RED and t >= c.all_red:
-                self.active[j] = self.next[j]
-                self.stage[j], self.timer[j] = _Stage.GREEN, 0.0
-        self._refresh()
+        if len(self.stage):
+            _advance(
+                dt,
+                demand,
+                ped_call,
+                self.member,
+                self.first_phase,
+                self.num_phases,
+                self.active,
+                self.next,
+                self.stage,
+                self.timer,
+                self._params,
+            )
+            _refresh(self.member, self.first_phase, self.active, self.next, self.stage, self._states)
         return self._states
+
+
+@njit(cache=True)
+def _advance(dt, demand, ped_call, member, first_phase, num_phases, active, nxt, stage, timer, params):  # noqa: ANN001
+    """The actuated controller of every junction (see the module docstring)."""
+    min_green, max_green, yellow, all_red = params[0], params[1], params[2], params[3]
+    G = member.shape[1]
+    for j in range(len(stage)):
+        timer[j] += dt
+        t = timer[j]
+        if stage[j] == 0:  # green
+            if t < min_green:
+                continue
+            cur = first_phase[j] + active[j]
+            busy = False
+            for g in range(G):
+                if member[cur, g] and demand[g]:
+                    busy = True
+                    break
+            if busy and t < max_green:
+                continue
+            n = num_phases[j]
+            for step in range(1, n):
+                q = first_phase[j] + (active[j] + step) % n
+                serves = False
+                for g in range(G):
+                    if member[q, g] and not member[cur, g] and demand[g]:
+                        serves = True  # a waiting vehicle the current phase does not serve
+                        break
+                    if member[cur, g] and not member[q, g] and ped_call[g]:
+                        serves = True  # a pedestrian waits for this green signal to turn red
+                        break
+                if serves:
+                    nxt[j] = (active[j] + step) % n
+                    stage[j] = 1
+                    timer[j] = 0.0
+                    break
+        elif stage[j] == 1 and t >= yellow:
+            stage[j] = 2
+            timer[j] = 0.0
+        elif stage[j] == 2 and t >= all_red:
+            active[j] = nxt[j]
+            stage[j] = 0
+            timer[j] = 0.0
+
+
+@njit(cache=True)
+def _refresh(member, first_phase, active, nxt, stage, states):  # noqa: ANN001
+    states[:] = 2  # red
+    for j in range(len(stage)):
+        cur = first_phase[j] + active[j]
+        q = first_phase[j] + nxt[j]
+        for g in range(states.shape[0]):
+            if not member[cur, g]:
+                continue
+            if stage[j] == 0 or member[q, g]:
+                states[g] = 0  # green (kept through the change when the next phase has it too)
+            elif stage[j] == 1:
+                states[g] = 1  # yellow

@@ -13,10 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lbw.sim.lights import LightState
+from lbw.sim._ped_kernel import advance, crossing_points, may_cross, ring_positions
 from lbw.sim.town import Town
-
-RED = int(LightState.RED)
 
 
 class PedMode(enum.IntEnum):
@@ -69,7 +67,7 @@ class Pedestrians:
         self.dir = rng.choice([-1.0, 1.0], size=n)
         self.speed = rng.uniform(*config.speed_range, n)
         self.jaywalker = rng.uniform(size=n) < config.jaywalker_fraction
-        self.mode = np.zeros(n, np.int8)
+        self.mode = np.zeros(n, np.int64)
         self.crossing = np.full(n, -1, np.int64)
         self.cross_t = np.zeros(n)  # [m] along the crossing
         self.cross_from = np.zeros(n, np.int64)  # which end of the crossing they started from
@@ -78,7 +76,7 @@ class Pedestrians:
         self.yaw = np.zeros(n)
         for i in range(n):
             self._retarget(i)
-        self._update_xy(np.ones(n, bool))
+        self._update_xy()
 
     @property
     def count(self) -> int:
@@ -99,50 +97,65 @@ class Pedestrians:
             k = np.searchsorted(ends[:, 0], s - 0.6, side="right") - 1
             self.target[i] = ends[k, 0] if k >= 0 else ends[-1, 0] - length
 
-    def _ring_xy(self, ring: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = self.ring_n[ring]
-        u = (s % self.ring_len[ring]) / self.ring_step[ring]
-        i0 = np.floor(u).astype(np.int64) % n
-        i1 = (i0 + 1) % n
-        f = (u - np.floor(u))[:, None]
-        a = self.ring_pts[self.ring_offset[ring] + i0]
-        b = self.ring_pts[self.ring_offset[ring] + i1]
-        d = b - a
-        return a + f * d, np.arctan2(d[:, 1], d[:, 0])
-
-    def _update_xy(self, on_ring: np.ndarray) -> None:
-        idx = np.nonzero(on_ring)[0]
-        if idx.size:
-            xy, yaw = self._ring_xy(self.ring[idx], self.s[idx])
-            self.xy[idx] = xy
-            self.yaw[idx] = np.where(self.dir[idx] > 0, yaw, yaw + np.pi)
+    def _update_xy(self) -> None:
+        ring_positions(
+            self.mode,
+            self.ring,
+            self.s,
+            self.dir,
+            self.ring_offset,
+            self.ring_n,
+            self.ring_step,
+            self.ring_len,
+            self.ring_pts,
+            self.xy,
+            self.yaw,
+        )
 
     def step(self, dt: float, light_states: np.ndarray, vehicle_points: np.ndarray) -> None:
         """Advance by ``dt`` [s]. ``vehicle_points`` ``(K, 2)``: points along every vehicle's
         centre line (front, centre, rear), which pedestrians keep clear of."""
         if self.count == 0:
             return
-        walking = self.mode == PedMode.WALK
-        self.s = np.where(walking, self.s + self.dir * self.speed * dt, self.s)
-        arrived = walking & ((self.s - self.target) * self.dir >= 0)
+        c = self.config
+        vehicle_points = np.ascontiguousarray(vehicle_points, dtype=np.float64).reshape(-1, 2)
+        arrived, finished = advance(
+            dt,
+            self.mode,
+            self.s,
+            self.dir,
+            self.speed,
+            self.target,
+            self.cross_t,
+            self.crossing,
+            self.cross_from,
+            self._cross_a,
+            self._cross_b,
+            self.xy,
+            self.yaw,
+            vehicle_points,
+            c.clearance_ahead,
+            c.clearance_side,
+        )
+        for i in np.nonzero(finished)[0]:
+            self._finish_crossing(int(i))
         for i in np.nonzero(arrived)[0]:
             self._arrive(int(i))
-        self._start_crossings(light_states, vehicle_points)
-        crossing = self.mode == PedMode.CROSS
-        if crossing.any():
-            idx = np.nonzero(crossing)[0]
-            self.cross_t[idx] += np.where(self._blocked(idx, vehicle_points), 0.0, self.speed[idx] * dt)
-            pts = np.stack([self.town.crossings[c].points for c in self.crossing[idx]])  # (k, 2, 2)
-            start = pts[np.arange(len(idx)), self.cross_from[idx]]
-            end = pts[np.arange(len(idx)), 1 - self.cross_from[idx]]
-            d = end - start
-            length = np.linalg.norm(d, axis=1)
-            f = np.clip(self.cross_t[idx] / np.maximum(length, 1e-6), 0, 1)[:, None]
-            self.xy[idx] = start + f * d
-            self.yaw[idx] = np.arctan2(d[:, 1], d[:, 0])
-            for k in np.nonzero(f[:, 0] >= 1.0)[0]:
-                self._finish_crossing(int(idx[k]))
-        self._update_xy(self.mode != PedMode.CROSS)
+        lights = light_states.astype(np.int64) if light_states.size else np.full(1, 2, np.int64)
+        go = may_cross(
+            self.mode,
+            self.crossing,
+            self._cross_a,
+            self._cross_b,
+            self._cross_groups,
+            lights,
+            vehicle_points,
+            c.signal_gap_radius,
+            c.gap_radius,
+        )
+        self.mode[go] = PedMode.CROSS
+        self.cross_t[go] = 0.0
+        self._update_xy()
 
     def _arrive(self, i: int) -> None:
         ring = self.ring[i]
@@ -177,51 +190,7 @@ class Pedestrians:
         """Points drivers must keep out of, with the pedestrian each belongs to: every
         pedestrian's position, plus the whole crossing of those on one (a driver stops before an
         occupied crosswalk, not on it)."""
-        pts, owner = [self.xy], [np.arange(self.count)]
-        for i in np.nonzero(self.mode == PedMode.CROSS)[0]:
-            a, b = self._cross_a[self.crossing[i]], self._cross_b[self.crossing[i]]
-            n = max(int(np.linalg.norm(b - a)), 2)
-            t = np.linspace(0.0, 1.0, n + 1)[:, None]
-            pts.append(a + t * (b - a))
-            owner.append(np.full(n + 1, i))
-        return np.concatenate(pts), np.concatenate(owner)
-
-    def _blocked(self, idx: np.ndarray, vehicle_points: np.ndarray) -> np.ndarray:
-        """Crossing pedestrians wait while a vehicle stands right in front of them."""
-        if len(vehicle_points) == 0:
-            return np.zeros(len(idx), bool)
-        rel = vehicle_points[None, :, :] - self.xy[idx][:, None, :]  # (k, K, 2)
-        ux, uy = np.cos(self.yaw[idx])[:, None], np.sin(self.yaw[idx])[:, None]
-        fx = rel[..., 0] * ux + rel[..., 1] * uy
-        fy = -rel[..., 0] * uy + rel[..., 1] * ux
-        c = self.config
-        return ((fx > 0) & (fx < c.clearance_ahead) & (np.abs(fy) < c.clearance_side)).any(1)
-
-    def _start_crossings(self, light_states: np.ndarray, vehicle_points: np.ndarray) -> None:
-        """Waiting pedestrians step out when their crossing's light (or the traffic gap) allows."""
-        idx = np.nonzero(self.mode == PedMode.WAIT)[0]
-        if idx.size == 0:
-            return
-        c = self.crossing[idx]
-        groups = self._cross_groups[c]  # (k, width)
-        if len(vehicle_points):
-            a, b = self._cross_a[c][:, None, :], self._cross_b[c][:, None, :]
-            ab = b - a
-            p = vehicle_points[None, :, :]
-            t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-9), 0.0, 1.0)
-            d = np.sqrt(((a + t[..., None] * ab - p) ** 2).sum(-1)).min(1)  # vehicle to crossing [m]
-        else:
-            d = np.full(len(idx), np.inf)
-        signalled = groups[:, 0] >= 0
-        if light_states.size:
-            all_red = ((groups < 0) | (light_states[np.maximum(groups, 0)] == RED)).all(1)
-        else:
-            all_red = np.ones(len(idx), bool)
-        signal_ok = signalled & all_red & (d >= self.config.signal_gap_radius)
-        gap_ok = ~signalled & (d >= self.config.gap_radius)
-        go = idx[signal_ok | gap_ok]
-        self.mode[go] = PedMode.CROSS
-        self.cross_t[go] = 0.0
+        return crossing_points(self.mode, self.crossing, self._cross_a, self._cross_b, self.xy)
 
     def _finish_crossing(self, i: int) -> None:
         crossing = self.town.crossings[self.crossing[i]]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lbw.sim._expert_kernel import project_progress
 from lbw.sim.planner import Route
 
 CAPACITY = 1536  # route points per vehicle row
@@ -90,23 +91,7 @@ class RouteTable:
         idx = np.minimum(idx, (self.size[rows] - 1)[:, None])
         return idx, self.progress[rows] - base
 
-    def update_progress(self, rows: np.ndarray, xy: np.ndarray, back: int = 2, ahead: int = 8) -> np.ndarray:
-        """Project each vehicle's position onto its route near its last progress; returns the
-        lateral distance [m] to the route."""
-        base = np.floor(self.progress[rows]).astype(np.int64)
-        idx = base[:, None] + np.arange(-back, ahead)[None, :]
-        last = (self.size[rows] - 1)[:, None]
-        idx = np.clip(idx, 0, last)
-        a = self.xy[rows[:, None], idx]  # (k, W, 2)
-        nxt = np.minimum(idx + 1, last)
-        b = self.xy[rows[:, None], nxt]
-        ab = b - a
-        denom = np.maximum((ab * ab).sum(-1), 1e-12)
-        t = np.clip(((xy[:, None, :] - a) * ab).sum(-1) / denom, 0.0, 1.0)
-        proj = a + t[..., None] * ab
-        dist = np.linalg.norm(xy[:, None, :] - proj, axis=-1)
-        k = np.argmin(dist, axis=1)
-        r = np.arange(len(rows))
-        new = idx[r, k] + np.where(nxt[r, k] > idx[r, k], t[r, k], 0.0)
-        self.progress[rows] = np.maximum(new, self.progress[rows] - back)
-        return dist[r, k]
+    def update_progress(self, xy: np.ndarray, back: int = 2, ahead: int = 8) -> np.ndarray:
+        """Project every vehicle's position ``(N, 2)`` onto its route near its last progress;
+        returns the lateral distance [m] to the route."""
+        return project_progress(np.ascontiguousarray(xy), self.xy, self.progress, self.size, back, ahead)

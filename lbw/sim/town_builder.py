@@ -282,7 +282,17 @@ class _Builder:
         a = ends[0] + normal * half  # left edge of the innermost lane
         b = ends[-1] - normal * half
         pos = b - normal * 1.0  # light head on the right kerb
-        g = LightGroup(len(self.light_groups), node_id, road.id, approach, mv, tuple(connectors), np.array([a, b]), pos, heading)
+        g = LightGroup(
+            len(self.light_groups),
+            node_id,
+            road.id,
+            approach,
+            mv,
+            tuple(connectors),
+            np.array([a, b]),
+            pos,
+            heading,
+        )
         self.light_groups.append(g)
         for c in connectors:
             self.lanes[c].light_group = g.id
@@ -296,7 +306,9 @@ class _Builder:
         same lane. Each phase starts from a group not yet served and takes, in order, every group
         compatible with all its members; phases are numbered in that order. Every approach is all
         red in at least one phase, so its crosswalk opens."""
-        lines = {g: [LineString(self.lanes[c].points) for c in self.light_groups[g].connectors] for g in groups}
+        lines = {
+            g: [LineString(self.lanes[c].points) for c in self.light_groups[g].connectors] for g in groups
+        }
         exits = {g: {self.lanes[c].successors[0] for c in self.light_groups[g].connectors} for g in groups}
 
         def conflict(g: int, h: int) -> bool:
@@ -429,7 +441,9 @@ class _Builder:
             q = ring_lines[k].interpolate(s)
             return k, float(s), np.array([q.x, q.y])
 
-        def add(center: np.ndarray, heading: float, half: float, groups: tuple[int, ...], marked: bool) -> None:
+        def add(
+            center: np.ndarray, heading: float, half: float, groups: tuple[int, ...], marked: bool
+        ) -> None:
             normal = np.array([-math.sin(heading), math.cos(heading)])
             ka, sa, pa = snap(center + normal * half)
             kb, sb, pb = snap(center - normal * half)

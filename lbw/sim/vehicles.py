@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -45,27 +46,40 @@ def step_bicycle(
     """Advance ``pose`` ``(N, 3)`` and ``speed`` ``(N,)`` [m/s] by ``dt`` [s] under ``control``
     ``(N, 3)`` = (steer, throttle, brake). Within a step the centre moves on an exact arc at the
     mean speed, so a constant control traces the closed-form circle."""
-    steer = np.clip(control[:, 0], -1.0, 1.0)
-    throttle = np.clip(control[:, 1], 0.0, 1.0)
-    brake = np.clip(control[:, 2], 0.0, 1.0)
-    accel = (
-        throttle * params.max_accel
-        - brake * params.max_brake
-        - np.where(speed > 0, params.rolling_decel, 0.0)
+    p = params
+    return _bicycle(
+        np.ascontiguousarray(pose, dtype=np.float64),
+        np.ascontiguousarray(speed, dtype=np.float64),
+        np.ascontiguousarray(control, dtype=np.float64),
+        dt,
+        p.max_steer,
+        p.rear_to_center,
+        p.wheelbase,
+        p.max_accel,
+        p.max_brake,
+        p.rolling_decel,
+        p.max_speed,
     )
-    new_speed = np.clip(speed + accel * dt, 0.0, params.max_speed)
-    v = 0.5 * (speed + new_speed)
-    beta = slip_angle(steer, params)
-    omega = v / params.rear_to_center * np.sin(beta)  # [rad/s]
-    course = pose[:, 2] + beta
-    dyaw = omega * dt
-    small = np.abs(dyaw) < 1e-9
-    safe = np.where(small, 1.0, dyaw)
-    # exact arc: chord factor sin(x)/x and mid-course direction
-    chord = np.where(small, 1.0, np.sin(safe / 2) / (safe / 2)) * v * dt
-    mid = course + dyaw / 2
+
+
+@njit(cache=True)
+def _bicycle(pose, speed, control, dt, max_steer, lr, wheelbase, max_accel, max_brake, rolling, max_speed):  # noqa: ANN001
     out = np.empty_like(pose)
-    out[:, 0] = pose[:, 0] + chord * np.cos(mid)
-    out[:, 1] = pose[:, 1] + chord * np.sin(mid)
-    out[:, 2] = (pose[:, 2] + dyaw + np.pi) % (2 * np.pi) - np.pi
+    new_speed = np.empty_like(speed)
+    for i in range(pose.shape[0]):
+        steer = min(max(control[i, 0], -1.0), 1.0)
+        throttle = min(max(control[i, 1], 0.0), 1.0)
+        brake = min(max(control[i, 2], 0.0), 1.0)
+        accel = throttle * max_accel - brake * max_brake - (rolling if speed[i] > 0 else 0.0)
+        v1 = min(max(speed[i] + accel * dt, 0.0), max_speed)
+        v = 0.5 * (speed[i] + v1)
+        beta = math.atan(lr / wheelbase * math.tan(steer * max_steer))
+        dyaw = v / lr * math.sin(beta) * dt
+        # exact arc: chord = 2 sin(dyaw/2) / dyaw * distance, along the mid-step course
+        chord = v * dt if abs(dyaw) < 1e-9 else math.sin(dyaw / 2) / (dyaw / 2) * v * dt
+        mid = pose[i, 2] + beta + dyaw / 2
+        out[i, 0] = pose[i, 0] + chord * math.cos(mid)
+        out[i, 1] = pose[i, 1] + chord * math.sin(mid)
+        out[i, 2] = (pose[i, 2] + dyaw + math.pi) % (2 * math.pi) - math.pi
+        new_speed[i] = v1
     return out, new_speed

@@ -19,6 +19,7 @@ import shapely
 
 from lbw.geometry import box_corners, segments_intersect, wrap_angle
 from lbw.sim._expert_kernel import LIGHT as REASON_LIGHT
+from lbw.sim._expert_kernel import light_demand, queue_heads
 from lbw.sim.expert import ExpertConfig, ExpertInputs, expert_controls
 from lbw.sim.lights import LightConfig, LightState, TrafficLights
 from lbw.sim.pedestrians import PedestrianConfig, Pedestrians
@@ -97,7 +98,9 @@ class WorldConfig:
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     lights: LightConfig = field(default_factory=LightConfig)
     pedestrians: PedestrianConfig = field(default_factory=PedestrianConfig)
-    stuck_after: float = 30.0  # [s] a background vehicle stopped this long, not queued for a red light, respawns
+    stuck_after: float = (
+        30.0  # [s] a background vehicle stopped this long, not queued for a red light, respawns
+    )
     goal_radius: float = 5.0  # [m]
 
 
@@ -155,7 +158,9 @@ class World:
         for g in self.town.light_groups:
             by_line.setdefault((g.junction, g.road), []).append(g.id)
         self._stop_line_groups = list(by_line.values())
-        self._stop_lines = np.array([self.town.light_groups[m[0]].stop_line for m in self._stop_line_groups]).reshape(-1, 2, 2)
+        self._stop_lines = np.array(
+            [self.town.light_groups[m[0]].stop_line for m in self._stop_line_groups]
+        ).reshape(-1, 2, 2)
         self.events: list[Event] = []
         self._pending: list[Event] = []
         self.ego_prev_front = self._front(0) if self.has_ego else None
@@ -314,6 +319,7 @@ class World:
         return ExpertInputs(
             self.pose,
             self.speed,
+            self.vehicle_points(),
             ped_points,
             ped_owner,
             self.light_states,
@@ -337,9 +343,11 @@ class World:
         self.pose[:], self.speed[:] = step_bicycle(self.pose, self.speed, self.control, DT, vp)
         self.t += DT
         self.step_count += 1
-        self.light_states = self.lights.update(DT, self._light_demand(), self.peds.crossing_calls(len(self.light_states)))
+        self.light_states = self.lights.update(
+            DT, self._light_demand(), self.peds.crossing_calls(len(self.light_states))
+        )
         self.peds.step(DT, self.light_states, self.vehicle_points())
-        self.routes.update_progress(np.arange(self.n), self.pose[:, :2])
+        self.routes.update_progress(self.pose[:, :2])
         self._sync_space()
         self._pending = []
         self.space.step(DT)
@@ -413,25 +421,13 @@ class World:
 
     def _light_demand(self, reach: int = 40) -> np.ndarray:
         """``(G,)``: some vehicle's route reaches the group's stop line within ``reach`` metres."""
-        demand = np.zeros(len(self.light_states), bool)
-        if demand.size == 0:
-            return demand
-        rows = np.arange(self.n)
-        idx, _ = self.routes.window(rows, reach)
-        groups = self.routes.stop_group[rows[:, None], idx]
-        ahead = groups >= 0
-        first = groups[rows, ahead.argmax(1)]
-        demand[first[ahead.any(1)]] = True
-        return demand
+        r = self.routes
+        return light_demand(r.stop_group, r.progress, r.size, reach, len(self.light_states))
 
     def _queued_for_light(self) -> np.ndarray:
         """``(N,)``: the vehicle waits at a red light, or in a queue whose head does. Such waits
         are traffic, not deadlock; a queue that loops back on itself is deadlock."""
-        head = np.arange(self.n)
-        for _ in range(32):
-            leader = self.expert_leader[head]
-            head = np.where(leader >= 0, leader, head)
-        return self.expert_reason[head] == REASON_LIGHT
+        return self.expert_reason[queue_heads(self.expert_leader)] == REASON_LIGHT
 
     def _respawn(self, i: int) -> None:
         """Resolve a deadlock: move a stuck background vehicle to a free spot away from the ego."""
