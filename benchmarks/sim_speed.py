@@ -39,7 +39,9 @@ HW_WARMUP = 10  # [steps] highway-env, before timing
 IDLE = 1  # DiscreteMetaAction index of IDLE in intersection-v0
 HW_CONFIG = {
     "policy_frequency": 10,  # [Hz] one env step = 0.1 s, as ours
-    "simulation_frequency": 10,  # [Hz] one physics sub-step per env step; the default 15 would advance only 1/15 s
+    # [Hz] one physics sub-step of 0.1 s per env step; the default 15 (15 // 10 = 1 sub-step) would
+    # advance the world only 1/15 s per 0.1 s env step
+    "simulation_frequency": 10,
     "initial_vehicle_count": 20,  # with the spawn rate, keeps about 15 vehicles on the road
     "spawn_probability": 0.8,
     "duration": 10_000,  # [s] no time-limit truncation; episodes end when the ego arrives or crashes
@@ -96,7 +98,7 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=2000, help="timed steps of ours per repeat")
     parser.add_argument("--hw-steps", type=int, default=500, help="timed steps of highway-env per repeat")
     parser.add_argument("--repeats", type=int, default=5, help="repeats (seeds); the median is reported")
-    parser.add_argument("--json", action="store_true", help="print the results as JSON on the last stdout line")
+    parser.add_argument("--json", action="store_true", help="JSON results as the last stdout line")
     args = parser.parse_args()
     if importlib.util.find_spec("highway_env") is None:
         print("highway-env is not installed: pip install -e '.[bench]'", file=sys.stderr)
@@ -116,9 +118,10 @@ def main() -> int:
         "python": platform.python_version(),
         "cpu_count": os.cpu_count(),
     }
+    hw_label = f"highway-env {version('highway-env')} intersection-v0"
     print(
         f"ours (Town01 regular, {n_vehicles} vehicles + {n_peds} pedestrians): {ours:,.0f} steps/s\n"
-        f"highway-env {version('highway-env')} intersection-v0 (10 Hz, {hw_vehicles:.1f} vehicles on average): "
+        f"{hw_label} (10 Hz, {hw_vehicles:.1f} vehicles on average): "
         f"{hw:,.0f} steps/s\n"
         f"ratio ours / highway-env: {ours / hw:.1f}x  (median of {args.repeats}; {args.steps} and "
         f"{args.hw_steps} timed steps per repeat; Python {result['python']}, {result['cpu_count']} CPUs)",

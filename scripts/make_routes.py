@@ -35,6 +35,10 @@ def drivable(town_name: str, route) -> bool:
     return False
 
 
+def _pose(lane, s: float) -> list[float]:
+    return [round(float(v), 3) for v in (*lane.position(s), float(lane.heading_at(s)))]
+
+
 def make(town_name: str) -> dict:
     town = load_town(town_name)
     lo, hi = LENGTHS.get(town_name, (250.0, 600.0))
@@ -53,11 +57,8 @@ def make(town_name: str) -> dict:
                 continue
             if not lo <= route.length <= hi or not drivable(town_name, route):
                 continue
-            pose = lambda lane, s: [
-                round(float(v), 3) for v in (*lane.position(s), float(lane.heading_at(s)))
-            ]  # noqa: E731
             chosen.append(
-                {"start": pose(lanes[a], sa), "goal": pose(lanes[b], sb), "length": round(route.length, 1)}
+                {"start": _pose(lanes[a], sa), "goal": _pose(lanes[b], sb), "length": round(route.length, 1)}
             )
             print(f"{town_name} {name} {len(chosen)}/{PER_SET}: {route.length:.0f} m", file=sys.stderr)
         out[name] = chosen

@@ -378,7 +378,9 @@ def test_red_light_event(state: LightState) -> None:
     # force the ego's signal (the lights are actuated): every group of its junction red, or ours green
     junction = town.light_groups[group].junction
     members = [g.id for g in town.light_groups if g.junction == junction]
-    w.lights.update = lambda dt, demand, calls: _forced(w.lights.states(), members, group, state)  # type: ignore[method-assign]
+    w.lights.update = lambda dt, demand, calls, occupied=None: _forced(
+        w.lights.states(), members, group, state
+    )  # type: ignore[method-assign]
     w.speed[0] = 10.0
     events = w.step(np.array([0.0, 0.0, 0.0]))  # 1 m on: the front crosses the stop line
     red = [e for e in events if e.type == EventType.RED_LIGHT]

@@ -36,11 +36,13 @@ def corridor_gaps(
     vehicle_corridor: float,
     pedestrian_corridor: float,
     half_length: float,
+    pose: np.ndarray,  # (N, 3) every vehicle
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per row: gap [m] to the nearest obstacle point within the corridor of its route window
     (inf if none) and the blocking vehicle (-1 for a pedestrian or none). When two driven
-    vehicles block each other, the one nearer the conflict ignores the other and goes first
-    (ties: the lower index goes)."""
+    vehicles block each other, the one further ahead goes first: in my frame the other is ``a``
+    metres ahead, in its frame I am ``b`` ahead; if ``a > b`` I wait (ties: the lower index goes).
+    For crossing paths that is the one nearer the crossing; for merging ones, the one in front."""
     n = rows.shape[0]
     M = pts.shape[0]
     pair = np.full((n, num_vehicles), BIG)
@@ -97,10 +99,13 @@ def corridor_gaps(
             if g >= BIG:
                 continue
             r = row_of[j]
-            if r >= 0:
-                other = pair[r, me]
-                if other < BIG and (g < other or (g == other and me < j)):
-                    continue  # mutual block: I am nearer the conflict, I go first
+            if r >= 0 and pair[r, me] < BIG:
+                dx = pose[j, 0] - pose[me, 0]
+                dy = pose[j, 1] - pose[me, 1]
+                other_ahead = dx * math.cos(pose[me, 2]) + dy * math.sin(pose[me, 2])
+                me_ahead = -(dx * math.cos(pose[j, 2]) + dy * math.sin(pose[j, 2]))
+                if me_ahead > other_ahead or (me_ahead == other_ahead and me < j):
+                    continue  # mutual block: I am further ahead, I go first
             if g < gap[i]:
                 gap[i] = g
                 blocker[i] = j
@@ -231,7 +236,7 @@ def drive(
                 reason = BOX
         # the end of the route (the ego's goal)
         ge = size[r] - 1 - progress[r] - half + 2.0
-        if ge < gap:
+        if ge < horizon and ge < gap:
             gap = max(ge, 0.0)
             obst_v = 0.0
             reason = ROUTE_END

@@ -7,7 +7,7 @@ Vectorised over every vehicle it drives. Per vehicle:
 - longitudinal: the Intelligent Driver Model (IDM) towards the nearest of: a vehicle or
   pedestrian in the route corridor, a red (or stoppable yellow) stop line, a roundabout entry
   whose yield zone is busy, and a junction entry whose exit has no room ("don't block the box").
-When two vehicles block each other (crossing paths), the one nearer the conflict goes first.
+When two vehicles block each other (crossing or merging paths), the one further ahead goes first.
 """
 
 from __future__ import annotations
@@ -23,15 +23,16 @@ from lbw.sim.vehicles import VehicleParams
 
 @dataclass(frozen=True)
 class ExpertConfig:
-    lookahead_min: float = 4.0  # [m] pure-pursuit look-ahead at rest
-    lookahead_time: float = 0.7  # [s] added look-ahead per m/s
+    lookahead_min: float = 2.5  # [m] pure-pursuit look-ahead at rest
+    lookahead_time: float = 0.6  # [s] added look-ahead per m/s
     max_lat_accel: float = 2.0  # [m/s^2] in curves
     horizon: int = 40  # [route points] look-ahead window (ROUTE_SPACING m each)
     accel: float = 2.0  # [m/s^2] IDM maximum acceleration
     comfort_decel: float = 3.0  # [m/s^2] IDM comfortable deceleration
     headway: float = 1.0  # [s] IDM time headway
     min_gap: float = 2.0  # [m] IDM standstill gap
-    vehicle_corridor: float = 1.8  # [m] obstacle points closer than this to the route block it
+    vehicle_corridor: float = 2.2  # [m] centre-line points of a vehicle this close to the route block it
+    # (two half-widths and a margin: catches the corner of a vehicle standing across the path)
     pedestrian_corridor: float = 2.6  # [m]
     stop_margin: float = 1.0  # [m] front bumper stops this far before a stop line
     yellow_decel: float = 4.0  # [m/s^2] stop for yellow only if this suffices
@@ -109,6 +110,7 @@ def expert_controls(
         cfg.vehicle_corridor,
         cfg.pedestrian_corridor,
         vp.length / 2,
+        pose,
     )
     busy = zone_busy(
         inputs.yield_zone_points,

@@ -5,8 +5,9 @@ junction's signals into phases whose paths never cross or merge, so the expert n
 inside signalized junctions. The controller is *actuated*, like most real urban signals: a phase
 keeps the green for at least ``min_green``, then until none of its signals has a vehicle coming
 (gap-out) or ``max_green`` has passed, while another phase would serve someone waiting; then the
-signals that the next phase does not keep turn yellow, an all-red clearance follows, and the next
-phase with demand (in cyclic order) gets the green. With no demand the green rests. A pedestrian
+signals that the next phase does not keep turn yellow, an all-red clearance follows (extended until
+the vehicles that entered on them have left the junction), and the next phase with demand (in
+cyclic order) gets the green. With no demand the green rests. A pedestrian
 waiting to cross an approach whose signals are green calls the phase off like a waiting vehicle.
 States depend only on the seed and the traffic, so runs stay deterministic.
 """
@@ -33,7 +34,8 @@ class LightConfig:
     min_green: float = 4.0  # [s]
     max_green: float = 10.0  # [s] once another phase waits (measured: longer jams Town02 dense)
     yellow: float = 2.5  # [s]
-    all_red: float = 1.5  # [s]
+    all_red: float = 1.5  # [s] at least; extended while the junction is not clear
+    max_clearance: float = 8.0  # [s] longest all-red extension
 
 
 class TrafficLights:
@@ -56,22 +58,31 @@ class TrafficLights:
         self.stage = np.zeros(len(junctions), np.int64)  # per junction: 0 green, 1 yellow, 2 all-red
         self.timer = np.array([float(rng.uniform(0, config.min_green)) for _ in junctions])
         self._states = np.full(self.num_groups, LightState.RED, np.int8)
-        self._params = np.array([config.min_green, config.max_green, config.yellow, config.all_red])
+        self._params = np.array(
+            [config.min_green, config.max_green, config.yellow, config.all_red, config.max_clearance]
+        )
         _refresh(self.member, self.first_phase, self.active, self.next, self.stage, self._states)
 
     def states(self) -> np.ndarray:
         """``(G,)`` int8 :class:`LightState` of every group."""
         return self._states
 
-    def update(self, dt: float, demand: np.ndarray, ped_call: np.ndarray) -> np.ndarray:
+    def update(
+        self, dt: float, demand: np.ndarray, ped_call: np.ndarray, occupied: np.ndarray | None = None
+    ) -> np.ndarray:
         """Advance by ``dt`` [s]. ``demand`` ``(G,)`` bool: a vehicle approaches the group's stop
         line; ``ped_call`` ``(G,)`` bool: a pedestrian waits to cross that group's approach (which
-        needs it red). Returns the new states."""
+        needs it red); ``occupied`` ``(G,)`` bool: a vehicle is still inside the junction on one of
+        the group's paths (the all-red clearance lasts until those of the signals just turned red
+        are clear, up to ``max_clearance``). Returns the new states."""
+        if occupied is None:
+            occupied = np.zeros(self.num_groups, np.bool_)
         if len(self.stage):
             _advance(
                 dt,
                 demand,
                 ped_call,
+                occupied,
                 self.member,
                 self.first_phase,
                 self.num_phases,
@@ -86,9 +97,17 @@ class TrafficLights:
 
 
 @njit(cache=True)
-def _advance(dt, demand, ped_call, member, first_phase, num_phases, active, nxt, stage, timer, params):  # noqa: ANN001
+def _advance(
+    dt, demand, ped_call, occupied, member, first_phase, num_phases, active, nxt, stage, timer, params
+):  # noqa: ANN001
     """The actuated controller of every junction (see the module docstring)."""
-    min_green, max_green, yellow, all_red = params[0], params[1], params[2], params[3]
+    min_green, max_green, yellow, all_red, max_clearance = (
+        params[0],
+        params[1],
+        params[2],
+        params[3],
+        params[4],
+    )
     G = member.shape[1]
     for j in range(len(stage)):
         timer[j] += dt
@@ -124,6 +143,15 @@ def _advance(dt, demand, ped_call, member, first_phase, num_phases, active, nxt,
             stage[j] = 2
             timer[j] = 0.0
         elif stage[j] == 2 and t >= all_red:
+            cur = first_phase[j] + active[j]
+            q = first_phase[j] + nxt[j]
+            clearing = False
+            for g in range(G):
+                if member[cur, g] and not member[q, g] and occupied[g]:
+                    clearing = True  # someone from a signal just turned red is still inside
+                    break
+            if clearing and t < max_clearance:
+                continue
             active[j] = nxt[j]
             stage[j] = 0
             timer[j] = 0.0

@@ -46,8 +46,9 @@ RING_HALF_WIDTH = 2.5  # [m] half width of a roundabout ring lane
 RING_APPROACH = 6.0  # [m] from the ring's outer edge to an arm's yield line
 STRAIGHT_LIMIT = math.radians(30)
 UTURN_LIMIT = math.radians(150)
-YIELD_LOOKBACK = 22.0  # [m] of ring upstream of a merge that must be free
-CONFLICT_DISTANCE = 2.5  # [m] paths through a junction closer than this never share a green
+YIELD_LOOKBACK = 35.0  # [m] of ring upstream of a merge that must be free of moving vehicles
+YIELD_LOOKAHEAD = 6.0  # [m] of ring just past the merge, too
+CONFLICT_DISTANCE = 3.5  # [m] paths through a junction closer than this (a lane width) never share a green
 GRID_RES = 0.25  # [m / cell] look-up rasters
 JAYWALK_MIN_ROAD = 45.0  # [m] roads at least this long get a mid-block crossing
 
@@ -281,7 +282,7 @@ class _Builder:
         half = self.w / 2
         a = ends[0] + normal * half  # left edge of the innermost lane
         b = ends[-1] - normal * half
-        pos = b - normal * 1.0  # light head on the right kerb
+        pos = b - normal * (1.0 + self.spec.sidewalk_width / 2)  # light pole mid-sidewalk, right side
         g = LightGroup(
             len(self.light_groups),
             node_id,
@@ -391,7 +392,8 @@ class _Builder:
         )
 
     def fill_yield_zones(self) -> None:
-        """A roundabout entry must see free the ring (and other entries) upstream of its merge."""
+        """A roundabout entry must see free the ring (and other entries) upstream of its merge and
+        the first metres past it."""
         for lane in self.lanes:
             if lane.yield_zone < 0:
                 continue
@@ -410,7 +412,9 @@ class _Builder:
                 remaining = dist + other.length
                 if remaining < YIELD_LOOKBACK and other.kind != LaneKind.ROAD:
                     stack.extend((p, remaining) for p in other.predecessors)
-            self.yield_zones[lane.yield_zone] = np.vstack(pts) if pts else np.empty((0, 2))
+            ring = self.lanes[merge_ring]
+            pts.append(ring.points[ring.s <= YIELD_LOOKAHEAD])
+            self.yield_zones[lane.yield_zone] = np.vstack(pts)
 
     # -- areas ---------------------------------------------------------------------------------
     def drivable_area(self) -> Polygon | MultiPolygon:

@@ -139,6 +139,7 @@ class World:
         self.lights = TrafficLights(self.town, config.lights, self.rng)
         self.light_states = self.lights.states()
         self._road_lanes = [lane.id for lane in self.town.lanes if lane.kind == LaneKind.ROAD]
+        self._lane_group = np.array([lane.light_group for lane in self.town.lanes], np.int64)
         if self.has_ego:
             assert ego_route is not None
             self.routes.set(0, ego_route)
@@ -344,7 +345,10 @@ class World:
         self.t += DT
         self.step_count += 1
         self.light_states = self.lights.update(
-            DT, self._light_demand(), self.peds.crossing_calls(len(self.light_states))
+            DT,
+            self._light_demand(),
+            self.peds.crossing_calls(len(self.light_states)),
+            self._light_occupancy(),
         )
         self.peds.step(DT, self.light_states, self.vehicle_points())
         self.routes.update_progress(self.pose[:, :2])
@@ -423,6 +427,14 @@ class World:
         """``(G,)``: some vehicle's route reaches the group's stop line within ``reach`` metres."""
         r = self.routes
         return light_demand(r.stop_group, r.progress, r.size, reach, len(self.light_states))
+
+    def _light_occupancy(self) -> np.ndarray:
+        """``(G,)``: a vehicle is on one of the group's connectors (inside its junction)."""
+        occupied = np.zeros(len(self.light_states), bool)
+        k = np.minimum(np.floor(self.routes.progress).astype(np.int64), self.routes.size - 1)
+        groups = self._lane_group[self.routes.lane[np.arange(self.n), k]]
+        occupied[groups[groups >= 0]] = True
+        return occupied
 
     def _queued_for_light(self) -> np.ndarray:
         """``(N,)``: the vehicle waits at a red light, or in a queue whose head does. Such waits
