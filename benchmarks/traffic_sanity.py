@@ -15,8 +15,6 @@ import json
 import sys
 from collections import Counter
 
-import numpy as np
-
 from lbw.sim._expert_kernel import queue_heads
 from lbw.sim.world import DT, EventType, World, WorldConfig
 

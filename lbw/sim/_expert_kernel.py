@@ -145,7 +145,7 @@ def drive(
     light_states: np.ndarray,  # (G,)
     busy: np.ndarray,  # (Z, N)
     params: np.ndarray,  # see lbw.sim.expert._params
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """Controls ``(n, 3)`` = (steer, throttle, brake) for each driven row, and what binds each
     row's speed (FREE, VEHICLE, PEDESTRIAN, LIGHT, YIELD, BOX, ROUTE_END)."""
     (

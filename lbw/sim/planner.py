@@ -114,7 +114,7 @@ def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | 
         t = np.array([0.0, s[-1]])
     xy = np.stack([np.interp(t, s, raw[:, 0]), np.interp(t, s, raw[:, 1])], -1)
     idx = np.clip(np.searchsorted(s, t, side="right") - 1, 0, len(raw) - 1)
-    lane = raw_lane[idx]
+    lane_at = raw_lane[idx]
     d = np.gradient(xy, axis=0)
     yaw = np.arctan2(d[:, 1], d[:, 0])
     dyaw = np.gradient(np.unwrap(yaw))
@@ -123,12 +123,12 @@ def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | 
     command = np.zeros(n, np.int8)
     stop_group = np.full(n, -1, np.int32)
     yield_zone = np.full(n, -1, np.int32)
-    kinds = np.array([town.lanes[lid].kind for lid in lane])
+    kinds = np.array([town.lanes[lid].kind for lid in lane_at])
     junction = kinds != LaneKind.ROAD
     # stop lines / yield points: the first point of a junction passage after a road lane
     for k in range(1, n):
         if junction[k] and not junction[k - 1]:
-            conn = town.lanes[int(lane[k])]
+            conn = town.lanes[int(lane_at[k])]
             if conn.light_group >= 0:
                 stop_group[k - 1] = conn.light_group
             if conn.yield_zone >= 0:
@@ -143,7 +143,7 @@ def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | 
         while k < n and junction[k]:
             k += 1
         j1 = k  # first road point after the passage (or n)
-        jid = town.lanes[int(lane[j0])].junction
+        jid = town.lanes[int(lane_at[j0])].junction
         kind = town.junctions[jid].kind if jid is not None else JunctionKind.CORNER
         if kind == JunctionKind.CORNER:
             continue
@@ -158,7 +158,7 @@ def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | 
             mv = Movement.LEFT if dh > 0 else Movement.RIGHT
         lead = int(round(COMMAND_LEAD / ROUTE_SPACING))
         command[max(j0 - lead, 0) : j1] = mv
-    return Route(list(lane_ids), xy, yaw, curvature, lane, command, stop_group, yield_zone, junction)
+    return Route(list(lane_ids), xy, yaw, curvature, lane_at, command, stop_group, yield_zone, junction)
 
 
 def plan_route(town: Town, start: RouteAnchor, goal: RouteAnchor) -> Route:

@@ -249,7 +249,7 @@ class _Builder:
         """Movements that inbound lane ``i`` of ``n_in`` may take, with the outbound lane index.
         Innermost lane turns left, outermost turns right, all go straight; a lane left with no
         movement turns concentrically (lane i to lane i), which crosses no other path."""
-        chosen = []
+        chosen: list[tuple[Movement, list[int], int]] = []
         for mv, outs in exits:
             if mv in (Movement.STRAIGHT, Movement.FOLLOW):
                 chosen.append((mv, outs, min(i, len(outs) - 1)))

@@ -232,7 +232,7 @@ class World:
         self._shape_owner: dict[pymunk.Shape, tuple[int, int]] = {}
         for i in range(self.n):
             body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            shape = pymunk.Poly.create_box(body, (vp.length, vp.width))
+            shape: pymunk.Shape = pymunk.Poly.create_box(body, (vp.length, vp.width))
             shape.sensor = True
             shape.collision_type = CT_VEHICLE
             shape.filter = pymunk.ShapeFilter(categories=0b001, mask=0b111)
