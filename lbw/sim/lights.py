@@ -35,7 +35,7 @@ class LightConfig:
     max_green: float = 10.0  # [s] once another phase waits (measured: longer jams Town02 dense)
     yellow: float = 2.5  # [s]
     all_red: float = 1.5  # [s] at least; extended while the junction is not clear
-    max_clearance: float = 8.0  # [s] longest all-red extension
+    max_clearance: float = 6.0  # [s] longest all-red extension
 
 
 class TrafficLights:
@@ -50,6 +50,10 @@ class TrafficLights:
         self.member = np.zeros((len(phases), max(self.num_groups, 1)), np.bool_)
         for k, p in enumerate(phases):
             self.member[k, p] = True
+        self.conflict = np.zeros((max(self.num_groups, 1),) * 2, np.bool_)  # paths cross or merge
+        for j in junctions:
+            for g, h in j.conflicts:
+                self.conflict[g, h] = self.conflict[h, g] = True
         counts = np.array([len(j.phases) for j in junctions], np.int64)
         self.first_phase = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
         self.num_phases = counts
@@ -83,6 +87,7 @@ class TrafficLights:
                 demand,
                 ped_call,
                 occupied,
+                self.conflict,
                 self.member,
                 self.first_phase,
                 self.num_phases,
@@ -98,7 +103,7 @@ class TrafficLights:
 
 @njit(cache=True)
 def _advance(
-    dt, demand, ped_call, occupied, member, first_phase, num_phases, active, nxt, stage, timer, params
+    dt, demand, ped_call, occupied, conflict, member, first_phase, num_phases, active, nxt, stage, timer, params
 ):  # noqa: ANN001
     """The actuated controller of every junction (see the module docstring)."""
     min_green, max_green, yellow, all_red, max_clearance = (
@@ -148,8 +153,12 @@ def _advance(
             clearing = False
             for g in range(G):
                 if member[cur, g] and not member[q, g] and occupied[g]:
-                    clearing = True  # someone from a signal just turned red is still inside
-                    break
+                    for h in range(G):
+                        if member[q, h] and not member[cur, h] and conflict[g, h]:
+                            clearing = True  # still inside, on a path the next phase crosses
+                            break
+                    if clearing:
+                        break
             if clearing and t < max_clearance:
                 continue
             active[j] = nxt[j]

@@ -102,6 +102,7 @@ class Junction:
     polygon: np.ndarray  # (P, 2) outline of the junction area
     light_groups: list[int] = field(default_factory=list)  # one per (approach, movement)
     phases: list[list[int]] = field(default_factory=list)  # conflict-free sets of light groups
+    conflicts: list[tuple[int, int]] = field(default_factory=list)  # light groups whose paths cross
     radius: float = 0.0  # roundabout ring radius [m]
 
 

@@ -48,7 +48,8 @@ STRAIGHT_LIMIT = math.radians(30)
 UTURN_LIMIT = math.radians(150)
 YIELD_LOOKBACK = 35.0  # [m] of ring upstream of a merge that must be free of moving vehicles
 YIELD_LOOKAHEAD = 6.0  # [m] of ring just past the merge, too
-CONFLICT_DISTANCE = 3.5  # [m] paths through a junction closer than this (a lane width) never share a green
+CONFLICT_DISTANCE = 3.0  # [m] paths through a junction closer than this never share a green (parallel
+# lanes are 3.5 m apart; opposing left turns that pass closer than 3 m would touch with tracking error)
 GRID_RES = 0.25  # [m / cell] look-up rasters
 JAYWALK_MIN_ROAD = 45.0  # [m] roads at least this long get a mid-block crossing
 
@@ -236,7 +237,7 @@ class _Builder:
                     group = self.add_light_group(node_id, road_in, approach, mv, ins, by_movement[mv])
                     junction.light_groups.append(group)
         if kind == JunctionKind.SIGNALIZED:
-            junction.phases = self.phases(junction.light_groups)
+            junction.phases, junction.conflicts = self.phases(junction.light_groups)
         pts = np.vstack(connector_points)
         hull = shapely.MultiPoint(pts).convex_hull.buffer(self.w / 2)
         junction.polygon = np.asarray(hull.exterior.coords)[:-1]
@@ -301,12 +302,13 @@ class _Builder:
             self.markings.append((np.array([a, b]), "solid"))
         return g.id
 
-    def phases(self, groups: list[int]) -> list[list[int]]:
+    def phases(self, groups: list[int]) -> tuple[list[list[int]], list[tuple[int, int]]]:
         """Conflict-free signal phases over a junction's movement groups. Two groups of different
         approaches conflict when their paths come within ``CONFLICT_DISTANCE`` or merge into the
         same lane. Each phase starts from a group not yet served and takes, in order, every group
         compatible with all its members; phases are numbered in that order. Every approach is all
-        red in at least one phase, so its crosswalk opens."""
+        red in at least one phase, so its crosswalk opens. Returns the phases and the conflicting
+        pairs."""
         lines = {
             g: [LineString(self.lanes[c].points) for c in self.light_groups[g].connectors] for g in groups
         }
@@ -339,7 +341,8 @@ class _Builder:
             spare = [phase for phase in phases if approach[phase[0]] != a]
             if spare:
                 spare[-1][:] = [g for g in spare[-1] if approach[g] != a]
-        return [sorted(phase) for phase in phases]
+        pairs = [(g, h) for g in groups for h in groups if g < h and conflict(g, h)]
+        return [sorted(phase) for phase in phases], pairs
 
     def build_roundabout(self, node_id: str) -> None:
         node = self.nodes[node_id]
