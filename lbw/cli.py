@@ -28,7 +28,8 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object as 
 
 
 def _fail(message: str) -> None:
-    err.print(f"[red]error:[/red] {message}")
+    err.print("[red]error:[/red] ", end="")
+    err.print(message, markup=False, highlight=False, soft_wrap=True)
     raise typer.Exit(2)
 
 

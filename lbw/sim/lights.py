@@ -103,7 +103,19 @@ class TrafficLights:
 
 @njit(cache=True)
 def _advance(
-    dt, demand, ped_call, occupied, conflict, member, first_phase, num_phases, active, nxt, stage, timer, params
+    dt,
+    demand,
+    ped_call,
+    occupied,
+    conflict,
+    member,
+    first_phase,
+    num_phases,
+    active,
+    nxt,
+    stage,
+    timer,
+    params,
 ):  # noqa: ANN001
     """The actuated controller of every junction (see the module docstring)."""
     min_green, max_green, yellow, all_red, max_clearance = (

@@ -1,0 +1,72 @@
+"""Suites and their route files: 25 routes per set and town, plannable, drivable by the expert."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from lbw.bench.episode import Outcome, run_episode
+from lbw.bench.suites import (
+    SUITES,
+    EpisodeSpec,
+    SuiteError,
+    get_suite,
+    load_routes,
+    route_for,
+    routes_path,
+    suite_episodes,
+)
+from lbw.sim.town import load_town
+
+TOWNS = ["Town01", "Town02", "Town03"]
+
+
+@pytest.mark.parametrize("town", TOWNS)
+@pytest.mark.parametrize("route_set", ["nocrash", "ob"])
+def test_route_sets_have_25_plannable_routes(town: str, route_set: str) -> None:
+    t = load_town(town)
+    routes = load_routes(town, route_set)
+    assert len(routes) == 25
+    stored = json.loads(routes_path(town).read_text())["routes"][route_set]
+    for spec, raw in zip(routes, stored, strict=True):
+        route = route_for(t, spec)
+        assert abs(route.length - raw["length"]) < 2.0  # the stored length is what we plan today
+        assert 100.0 < route.length < 1200.0
+
+
+def test_suite_rules() -> None:
+    assert set(SUITES) == {"nc-empty", "nc-regular", "nc-dense", "ob"}
+    for name in ("nc-empty", "nc-regular", "nc-dense"):
+        s = get_suite(name)
+        assert s.end_on_collision and s.route_set == "nocrash"
+        assert s.timeout(360.0) == pytest.approx(360.0 / (5 / 3.6) + 20.0)
+    ob = get_suite("ob")
+    assert not ob.end_on_collision and ob.timeout(360.0) == pytest.approx(360.0 / (10 / 3.6) + 10.0)
+    assert len(suite_episodes(ob, "Town02")) == 50
+
+
+def test_unknown_suite_and_missing_routes() -> None:
+    with pytest.raises(SuiteError, match="unknown suite 'nc-x'"):
+        get_suite("nc-x")
+    with pytest.raises(SuiteError, match="no route set 'mystery'"):
+        load_routes("Town02", "mystery")
+
+
+def test_one_episode_end_to_end() -> None:
+    result = run_episode(EpisodeSpec("nc-empty", "Town02", 0, 0))
+    assert result.outcome == Outcome.SUCCESS, result.reason
+    assert result.route_completion > 0.95 and result.km_driven > 0.1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("town", TOWNS)
+@pytest.mark.parametrize("suite", ["nc-empty", "ob"])
+def test_every_route_is_drivable_by_the_expert(town: str, suite: str) -> None:
+    s = get_suite(suite)
+    failures = [
+        (spec.route, r.reason)
+        for spec in suite_episodes(s, town)
+        if spec.traffic_seed == 0 and (r := run_episode(spec)).outcome != Outcome.SUCCESS
+    ]
+    assert failures == [] if suite == "nc-empty" else len(failures) <= 1, failures
