@@ -40,9 +40,10 @@ def corridor_gaps(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per row: gap [m] to the nearest obstacle point within the corridor of its route window
     (inf if none) and the blocking vehicle (-1 for a pedestrian or none). When two driven
-    vehicles block each other, the one further ahead goes first: in my frame the other is ``a``
-    metres ahead, in its frame I am ``b`` ahead; if ``a > b`` I wait (ties: the lower index goes).
-    For crossing paths that is the one nearer the crossing; for merging ones, the one in front."""
+    vehicles block each other, the one further ahead goes first (in my frame the other is ``a``
+    metres ahead, in its frame I am ``b`` ahead; if ``a > b`` I wait; ties: the lower index goes),
+    but only while the other's body is beside it (gap <= 0): one that stands in front of it is
+    never ignored, even if that leaves both waiting (a deadlock, resolved by respawning)."""
     n = rows.shape[0]
     M = pts.shape[0]
     pair = np.full((n, num_vehicles), BIG)
@@ -104,8 +105,9 @@ def corridor_gaps(
                 dy = pose[j, 1] - pose[me, 1]
                 other_ahead = dx * math.cos(pose[me, 2]) + dy * math.sin(pose[me, 2])
                 me_ahead = -(dx * math.cos(pose[j, 2]) + dy * math.sin(pose[j, 2]))
-                if me_ahead > other_ahead or (me_ahead == other_ahead and me < j):
-                    continue  # mutual block: I am further ahead, I go first
+                first = me_ahead > other_ahead or (me_ahead == other_ahead and me < j)
+                if first and g <= 0.0:
+                    continue  # mutual block, it is beside me and I am further ahead: I go first
             if g < gap[i]:
                 gap[i] = g
                 blocker[i] = j

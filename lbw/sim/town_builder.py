@@ -46,7 +46,7 @@ RING_HALF_WIDTH = 2.5  # [m] half width of a roundabout ring lane
 RING_APPROACH = 6.0  # [m] from the ring's outer edge to an arm's yield line
 STRAIGHT_LIMIT = math.radians(30)
 UTURN_LIMIT = math.radians(150)
-YIELD_LOOKBACK = 35.0  # [m] of ring upstream of a merge that must be free of moving vehicles
+YIELD_LOOKBACK = 45.0  # [m] of ring upstream of a merge that must be free (~6 s at ring speed)
 YIELD_LOOKAHEAD = 6.0  # [m] of ring just past the merge, too
 CONFLICT_DISTANCE = 3.0  # [m] paths through a junction closer than this never share a green (parallel
 # lanes are 3.5 m apart; opposing left turns that pass closer than 3 m would touch with tracking error)
