@@ -116,16 +116,26 @@ def corridor_gaps(
 
 @njit(cache=True)
 def zone_busy(
-    zone_pts: np.ndarray, zone_id: np.ndarray, num_zones: int, pose: np.ndarray, radius: float
+    zone_pts: np.ndarray,
+    zone_dist: np.ndarray,
+    zone_id: np.ndarray,
+    num_zones: int,
+    pose: np.ndarray,
+    speed: np.ndarray,
+    radius: float,
+    near: float,
+    horizon: float,
 ) -> np.ndarray:
-    """``(Z, N)``: vehicle j is within ``radius`` of a point of yield zone z."""
+    """``(Z, N)``: vehicle j holds yield zone z: it is within ``radius`` of a zone point that is
+    within ``near`` metres of the merge, or further up but at a speed that reaches the merge
+    within ``horizon`` seconds (a standing queue far up the ring does not stop the entry)."""
     busy = np.zeros((num_zones, pose.shape[0]), np.bool_)
     r2 = radius * radius
     for p in range(zone_pts.shape[0]):
         for j in range(pose.shape[0]):
             dx = zone_pts[p, 0] - pose[j, 0]
             dy = zone_pts[p, 1] - pose[j, 1]
-            if dx * dx + dy * dy < r2:
+            if dx * dx + dy * dy < r2 and (zone_dist[p] < near or zone_dist[p] < horizon * speed[j]):
                 busy[zone_id[p], j] = True
     return busy
 

@@ -36,7 +36,9 @@ class ExpertConfig:
     pedestrian_corridor: float = 2.6  # [m]
     stop_margin: float = 1.0  # [m] front bumper stops this far before a stop line
     yellow_decel: float = 4.0  # [m/s^2] stop for yellow only if this suffices
-    yield_radius: float = 2.5  # [m] a vehicle this close to a yield zone point occupies it
+    yield_radius: float = 2.5  # [m] a vehicle this close to a yield zone point is in the zone
+    yield_near: float = 15.0  # [m] within this of the merge it holds the zone, standing or not
+    yield_time: float = 7.0  # [s] further up it holds the zone if it would reach the merge this soon
     box_room: float = 7.0  # [m] room needed beyond a junction exit before entering
 
 
@@ -51,6 +53,7 @@ class ExpertInputs:
     ped_owner: np.ndarray  # (Q,) pedestrian of each point
     light_states: np.ndarray  # (G,) LightState
     yield_zone_points: np.ndarray  # (Z_pts, 2)
+    yield_zone_dist: np.ndarray  # (Z_pts,) [m] from each point to its zone's merge
     yield_zone_id: np.ndarray  # (Z_pts,) zone of each point
     num_zones: int
 
@@ -114,10 +117,14 @@ def expert_controls(
     )
     busy = zone_busy(
         inputs.yield_zone_points,
+        inputs.yield_zone_dist,
         inputs.yield_zone_id.astype(np.int64),
         inputs.num_zones,
         pose,
+        inputs.speed,
         cfg.yield_radius,
+        cfg.yield_near,
+        cfg.yield_time,
     )
     lights = inputs.light_states.astype(np.int64) if inputs.light_states.size else np.zeros(1, np.int64)
     controls, reason = drive(

@@ -154,7 +154,7 @@ class Town:
     sidewalks: list[np.ndarray]  # outline polygons of sidewalk areas (exteriors)
     sidewalk_holes: list[np.ndarray]
     markings: list[tuple[np.ndarray, str]]  # (polyline, "solid" | "dashed")
-    yield_zones: list[np.ndarray]  # (P, 2) points a roundabout entry must see free
+    yield_zones: list[np.ndarray]  # (P, 3) x, y [m] and distance to the merge [m] a roundabout entry watches
     grid: TownGrid
     source: str = ""
 

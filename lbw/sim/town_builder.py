@@ -332,6 +332,11 @@ class _Builder:
                     phase.append(h)
             phases.append(phase)
             served.update(phase)
+        # drop phases that serve no signal the others do not (they only lengthen the cycle)
+        for phase in list(reversed(phases)):
+            rest = [q for q in phases if q is not phase]
+            if rest and all(any(g in q for q in rest) for g in phase):
+                phases.remove(phase)
         # pedestrians cross an approach while all its signals are red: give each approach a phase
         # in which it is all red, taking it out of a phase that was not built for it
         approach = {g: self.light_groups[g].approach for g in groups}
@@ -383,7 +388,7 @@ class _Builder:
                 self.link(lane_id, c.id)
                 self.link(c.id, ring_ids[k])
                 c.yield_zone = len(self.yield_zones)
-                self.yield_zones.append(np.empty((0, 2)))  # filled once all lanes exist
+                self.yield_zones.append(np.empty((0, 3)))  # filled once all lanes exist
             else:
                 pts = _bezier(ring_pt, tangent, lane.points[0], float(lane.heading_at(0.0)))
                 c = self.add_lane(LaneKind.CONNECTOR, pts, junction=node_id, index=lane.index)
@@ -396,7 +401,7 @@ class _Builder:
 
     def fill_yield_zones(self) -> None:
         """A roundabout entry must see free the ring (and other entries) upstream of its merge and
-        the first metres past it."""
+        the first metres past it. Zone points are ``(x, y, distance to the merge [m])``."""
         for lane in self.lanes:
             if lane.yield_zone < 0:
                 continue
@@ -411,12 +416,14 @@ class _Builder:
                 seen.add(lid)
                 other = self.lanes[lid]
                 keep = other.s >= other.length - (YIELD_LOOKBACK - dist)
-                pts.append(other.points[keep])
+                to_merge = dist + other.length - other.s[keep]
+                pts.append(np.column_stack([other.points[keep], to_merge]))
                 remaining = dist + other.length
                 if remaining < YIELD_LOOKBACK and other.kind != LaneKind.ROAD:
                     stack.extend((p, remaining) for p in other.predecessors)
             ring = self.lanes[merge_ring]
-            pts.append(ring.points[ring.s <= YIELD_LOOKAHEAD])
+            past = ring.s <= YIELD_LOOKAHEAD
+            pts.append(np.column_stack([ring.points[past], np.zeros(past.sum())]))
             self.yield_zones[lane.yield_zone] = np.vstack(pts)
 
     # -- areas ---------------------------------------------------------------------------------

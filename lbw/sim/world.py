@@ -147,7 +147,11 @@ class World:
         self._spawn_background(range(int(self.has_ego), n))
         self.peds = Pedestrians(self.town, npd, config.pedestrians, self.rng)
         zones = [z for z in self.town.yield_zones]
-        self._zone_pts = np.vstack(zones) if zones and sum(len(z) for z in zones) else np.zeros((0, 2))
+        packed = np.vstack(zones) if zones and sum(len(z) for z in zones) else np.zeros((0, 3))
+        self._zone_pts, self._zone_dist = (
+            np.ascontiguousarray(packed[:, :2]),
+            np.ascontiguousarray(packed[:, 2]),
+        )
         self._zone_id = (
             np.concatenate([np.full(len(z), k) for k, z in enumerate(zones)])
             if zones
@@ -325,6 +329,7 @@ class World:
             ped_owner,
             self.light_states,
             self._zone_pts,
+            self._zone_dist,
             self._zone_id,
             len(self.town.yield_zones),
         )
