@@ -83,14 +83,6 @@ class RouteTable:
         """Route left ahead of each vehicle [points]."""
         return self.size - 1 - self.progress
 
-    def window(self, rows: np.ndarray, ahead: int) -> tuple[np.ndarray, np.ndarray]:
-        """Index arrays ``(len(rows), ahead)`` of the next route points from each row's progress
-        (clipped to the row's last point), and the fractional part of the progress."""
-        base = np.floor(self.progress[rows]).astype(np.int64)
-        idx = base[:, None] + np.arange(ahead)[None, :]
-        idx = np.minimum(idx, (self.size[rows] - 1)[:, None])
-        return idx, self.progress[rows] - base
-
     def update_progress(self, xy: np.ndarray, back: int = 2, ahead: int = 8) -> np.ndarray:
         """Project every vehicle's position ``(N, 2)`` onto its route near its last progress;
         returns the lateral distance [m] to the route."""
