@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from lbw.geometry import box_corners
-from lbw.sim.town import Town
+from lbw.sim.town import Movement, Town
 
 BGR = tuple[int, int, int]
 COLORS: dict[str, BGR] = {
@@ -103,19 +103,25 @@ def draw_town(town: Town, px_per_m: float = 3.0) -> tuple[np.ndarray, Canvas]:
 
 
 def draw_lights(img: np.ndarray, cv: Canvas, town: Town, states: np.ndarray) -> None:
+    """Each approach: its stop line in its most permissive colour and one lamp per movement, placed
+    left to right as a driver sees them (left turn, straight, right turn)."""
     names = ["green", "yellow", "red"]
-    r = max(2, int(1.2 * cv.px_per_m))
-    for g, s in zip(town.light_groups, states, strict=True):
-        cv2.line(
-            img,
-            tuple(cv.px(g.stop_line[0])),
-            tuple(cv.px(g.stop_line[1])),
-            COLORS[names[s]],
-            max(1, int(0.4 * cv.px_per_m)),
-            cv2.LINE_AA,
-            shift=2,
-        )
-        cv2.circle(img, tuple(cv.px(g.position)), r * 4, COLORS[names[s]], -1, cv2.LINE_AA, shift=2)
+    r = max(2, int(1.0 * cv.px_per_m))
+    approaches: dict[tuple[str, str], list[int]] = {}
+    for g in town.light_groups:
+        approaches.setdefault((g.junction, g.road), []).append(g.id)
+    order = {Movement.LEFT: 0, Movement.STRAIGHT: 1, Movement.FOLLOW: 1, Movement.RIGHT: 2}
+    for members in approaches.values():
+        members.sort(key=lambda m: order[town.light_groups[m].movement])
+        first = town.light_groups[members[0]]
+        best = min(int(states[m]) for m in members)
+        width = max(1, int(0.4 * cv.px_per_m))
+        a, b = first.stop_line
+        cv2.line(img, tuple(cv.px(a)), tuple(cv.px(b)), COLORS[names[best]], width, cv2.LINE_AA, shift=2)
+        along = (a - b) / max(float(np.linalg.norm(a - b)), 1e-6)  # from the right kerb towards the centre
+        for k, m in enumerate(reversed(members)):  # the right-turn lamp nearest the kerb
+            at = first.position + along * (2.2 * k * r / cv.px_per_m)
+            cv2.circle(img, tuple(cv.px(at)), r * 4, COLORS[names[int(states[m])]], -1, cv2.LINE_AA, shift=2)
 
 
 def draw_agents(
