@@ -239,7 +239,8 @@ class World:
             shape: pymunk.Shape = pymunk.Poly.create_box(body, (vp.length, vp.width))
             shape.sensor = True
             shape.collision_type = CT_VEHICLE
-            shape.filter = pymunk.ShapeFilter(categories=0b001, mask=0b111)
+            # a group of its own: a sensor on vehicle i queries with group i + 1 to skip its own box
+            shape.filter = pymunk.ShapeFilter(group=i + 1, categories=0b001, mask=0b111)
             space.add(body, shape)
             self._bodies.append(body)
             self._shape_owner[shape] = (CT_VEHICLE, i)
@@ -460,6 +461,12 @@ class World:
                 return
 
     # -- queries ---------------------------------------------------------------------------------
+    def identify(self, shape: pymunk.Shape) -> tuple[str, int]:
+        """What a pymunk shape of this world is: ``("vehicle", i)``, ``("pedestrian", i)`` or
+        ``("static", k)`` (buildings first, then light poles)."""
+        kind, index = self._shape_owner[shape]
+        return {CT_VEHICLE: "vehicle", CT_PEDESTRIAN: "pedestrian", CT_STATIC: "static"}[kind], index
+
     def ego_command(self) -> int:
         """The route command at the ego's position (DESIGN.md commands)."""
         k = int(min(np.floor(self.routes.progress[0]), self.routes.size[0] - 1))

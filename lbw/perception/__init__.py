@@ -1,0 +1,1 @@
+"""What the ego can know: LiDAR-like ray casting, visibility, detections and tracking."""
