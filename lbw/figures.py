@@ -107,11 +107,8 @@ def draw_lights(img: np.ndarray, cv: Canvas, town: Town, states: np.ndarray) -> 
     left to right as a driver sees them (left turn, straight, right turn)."""
     names = ["green", "yellow", "red"]
     r = max(2, int(1.0 * cv.px_per_m))
-    approaches: dict[tuple[str, str], list[int]] = {}
-    for g in town.light_groups:
-        approaches.setdefault((g.junction, g.road), []).append(g.id)
     order = {Movement.LEFT: 0, Movement.STRAIGHT: 1, Movement.FOLLOW: 1, Movement.RIGHT: 2}
-    for members in approaches.values():
+    for members in town.approach_signals():
         members.sort(key=lambda m: order[town.light_groups[m].movement])
         first = town.light_groups[members[0]]
         best = min(int(states[m]) for m in members)

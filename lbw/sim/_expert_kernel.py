@@ -12,8 +12,9 @@ import math
 import numpy as np
 from numba import njit
 
+from lbw.sim.lights import RED, YELLOW
+
 BIG = 1e18
-GREEN, YELLOW, RED = 0, 1, 2
 # what binds each vehicle's speed (drive's second output)
 FREE, VEHICLE, PEDESTRIAN, LIGHT, YIELD, BOX, ROUTE_END = 0, 1, 2, 3, 4, 5, 6
 

@@ -8,6 +8,8 @@ import math
 import numpy as np
 from numba import njit
 
+from lbw.sim.lights import RED
+
 WALK, WAIT, CROSS = 0, 1, 2
 
 
@@ -102,7 +104,7 @@ def may_cross(mode, crossing, cross_a, cross_b, cross_groups, light_states, vehi
         signalled = cross_groups[c, 0] >= 0
         if signalled:
             for g in cross_groups[c]:
-                if g >= 0 and light_states[g] != 2:
+                if g >= 0 and light_states[g] != RED:
                     signalled = False  # a green or yellow signal of the approach: wait
                     break
             if not signalled:

@@ -29,6 +29,9 @@ class LightState(enum.IntEnum):
     RED = 2
 
 
+GREEN, YELLOW, RED = int(LightState.GREEN), int(LightState.YELLOW), int(LightState.RED)  # for kernels
+
+
 @dataclass(frozen=True)
 class LightConfig:
     min_green: float = 4.0  # [s]
@@ -180,7 +183,7 @@ def _advance(
 
 @njit(cache=True)
 def _refresh(member, first_phase, active, nxt, stage, states):  # noqa: ANN001
-    states[:] = 2  # red
+    states[:] = RED
     for j in range(len(stage)):
         cur = first_phase[j] + active[j]
         q = first_phase[j] + nxt[j]
@@ -188,6 +191,6 @@ def _refresh(member, first_phase, active, nxt, stage, states):  # noqa: ANN001
             if not member[cur, g]:
                 continue
             if stage[j] == 0 or member[q, g]:
-                states[g] = 0  # green (kept through the change when the next phase has it too)
+                states[g] = GREEN  # kept through the change when the next phase has it too
             elif stage[j] == 1:
-                states[g] = 1  # yellow
+                states[g] = YELLOW

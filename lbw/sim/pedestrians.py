@@ -13,14 +13,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lbw.sim import _ped_kernel
 from lbw.sim._ped_kernel import advance, crossing_points, may_cross, ring_positions
 from lbw.sim.town import Town
 
 
 class PedMode(enum.IntEnum):
-    WALK = 0
-    WAIT = 1
-    CROSS = 2
+    WALK = _ped_kernel.WALK
+    WAIT = _ped_kernel.WAIT
+    CROSS = _ped_kernel.CROSS
 
 
 @dataclass(frozen=True)

@@ -158,6 +158,13 @@ class Town:
     grid: TownGrid
     source: str = ""
 
+    def approach_signals(self) -> list[list[int]]:
+        """The light groups of each signalized approach (they share its stop line), in group order."""
+        by_approach: dict[tuple[str, str], list[int]] = {}
+        for g in self.light_groups:
+            by_approach.setdefault((g.junction, g.road), []).append(g.id)
+        return list(by_approach.values())
+
     def road_lanes(self) -> list[Lane]:
         return [lane for lane in self.lanes if lane.kind == LaneKind.ROAD]
 

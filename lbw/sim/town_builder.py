@@ -314,12 +314,18 @@ class _Builder:
         }
         exits = {g: {self.lanes[c].successors[0] for c in self.light_groups[g].connectors} for g in groups}
 
-        def conflict(g: int, h: int) -> bool:
+        def paths_conflict(g: int, h: int) -> bool:
             if self.light_groups[g].approach == self.light_groups[h].approach:
                 return False
             if exits[g] & exits[h]:
                 return True
             return any(a.distance(b) < CONFLICT_DISTANCE for a in lines[g] for b in lines[h])
+
+        pairs = [(g, h) for g in groups for h in groups if g < h and paths_conflict(g, h)]
+        conflicting = set(pairs) | {(h, g) for g, h in pairs}
+
+        def conflict(g: int, h: int) -> bool:
+            return (g, h) in conflicting
 
         phases: list[list[int]] = []  # each starts with the group it was built for
         served: set[int] = set()
@@ -346,7 +352,6 @@ class _Builder:
             spare = [phase for phase in phases if approach[phase[0]] != a]
             if spare:
                 spare[-1][:] = [g for g in spare[-1] if approach[g] != a]
-        pairs = [(g, h) for g in groups for h in groups if g < h and conflict(g, h)]
         return [sorted(phase) for phase in phases], pairs
 
     def build_roundabout(self, node_id: str) -> None:

@@ -98,9 +98,7 @@ class WorldConfig:
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     lights: LightConfig = field(default_factory=LightConfig)
     pedestrians: PedestrianConfig = field(default_factory=PedestrianConfig)
-    stuck_after: float = (
-        30.0  # [s] a background vehicle stopped this long, not queued for a red light, respawns
-    )
+    stuck_after: float = 30.0  # [s] stopped this long, not queued for a red: a background vehicle respawns
     goal_radius: float = 5.0  # [m]
 
 
@@ -159,10 +157,7 @@ class World:
         )
         self._build_space(vp)
         # one stop line per approach, shared by its movement signals
-        by_line: dict[tuple[str, str], list[int]] = {}
-        for g in self.town.light_groups:
-            by_line.setdefault((g.junction, g.road), []).append(g.id)
-        self._stop_line_groups = list(by_line.values())
+        self._stop_line_groups = self.town.approach_signals()
         self._stop_lines = np.array(
             [self.town.light_groups[m[0]].stop_line for m in self._stop_line_groups]
         ).reshape(-1, 2, 2)
