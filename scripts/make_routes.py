@@ -16,7 +16,7 @@ import numpy as np
 from lbw.bench.suites import ROUTES_FORMAT, ROUTES_VERSION, routes_path
 from lbw.sim.planner import NoRouteError, RouteAnchor, plan_route
 from lbw.sim.town import load_town
-from lbw.sim.world import World, WorldConfig
+from lbw.sim.world import COLLISIONS, World, WorldConfig
 
 LENGTHS = {"Town01": (250.0, 600.0), "Town02": (150.0, 400.0), "Town03": (250.0, 600.0)}
 SET_SEEDS = {"nocrash": 11, "ob": 22}
@@ -28,7 +28,7 @@ def drivable(town_name: str, route) -> bool:
     limit = route.length / (5 / 3.6) + 20.0
     while world.t < limit:
         events = world.step()
-        if any(e.agent == 0 and e.type.startswith("collision") for e in events):
+        if any(e.agent == 0 and e.type in COLLISIONS for e in events):
             return False
         if any(e.agent == 0 and e.type == "goal_reached" for e in events):
             return True

@@ -10,9 +10,7 @@ import numpy as np
 
 from lbw.bench.suites import EpisodeSpec, get_suite, load_routes, route_for
 from lbw.sim.town import load_town
-from lbw.sim.world import DT, EventType, World, WorldConfig
-
-COLLISIONS = (EventType.COLLISION_VEHICLE, EventType.COLLISION_PEDESTRIAN, EventType.COLLISION_STATIC)
+from lbw.sim.world import COLLISIONS, DT, EventType, World, WorldConfig
 
 
 class Outcome(enum.StrEnum):

@@ -21,14 +21,11 @@ from lbw.geometry import world_to_local
 from lbw.sim.planner import ROUTE_SPACING, NoRouteError, Route, RouteAnchor, plan_route
 from lbw.sim.routes_table import CAPACITY
 from lbw.sim.town import Town, load_town
-from lbw.sim.world import DT, Event, EventType, Traffic, World, WorldConfig
+from lbw.sim.world import COLLISIONS, DT, Event, EventType, Traffic, World, WorldConfig
 
 ROUTE_POINTS = 5  # route rows in the observation
 ROUTE_STEP = 2.0  # [m] between observed route points
 COLLISION_PENALTY = 10.0  # reward lost on an ego collision
-COLLISIONS = frozenset(
-    {EventType.COLLISION_VEHICLE, EventType.COLLISION_PEDESTRIAN, EventType.COLLISION_STATIC}
-)
 ROUTE_TRIES = 50  # random start / goal pairs tried per reset
 
 

@@ -79,6 +79,11 @@ class EventType(enum.StrEnum):
     GOAL_REACHED = "goal_reached"
 
 
+COLLISIONS = frozenset(
+    {EventType.COLLISION_VEHICLE, EventType.COLLISION_PEDESTRIAN, EventType.COLLISION_STATIC}
+)
+
+
 @dataclass(frozen=True)
 class Event:
     type: EventType
