@@ -158,18 +158,65 @@ def expert(
     )
 
 
+@app.command("collect")
+def collect_cmd(
+    town: Annotated[str, typer.Option(help="Town name or town file")] = "Town01",
+    minutes: Annotated[float, typer.Option(help="Simulated minutes of driving")] = 10.0,
+    seed: Annotated[int, typer.Option(help="World, traffic and sensor-noise seed")] = 0,
+    traffic: Annotated[str, typer.Option(help="empty | regular | dense")] = "dense",
+    as_json: JsonOpt = False,
+) -> None:
+    """Drive the expert ego for M simulated minutes and store its ego and LbW samples in
+    runs/datasets/<config hash>/ (reused when it exists)."""
+    from lbw.data.collect import CollectConfig, collect
+    from lbw.data.drive import DriveConfig
+    from lbw.sim.town import load_town
+    from lbw.sim.world import Traffic
+
+    if not minutes > 0:
+        _fail(f"--minutes must be > 0, got {minutes}")
+    try:
+        traffic_kind = Traffic(traffic)
+    except ValueError:
+        _fail(f"unknown traffic {traffic!r}; choose empty, regular or dense")
+    try:
+        load_town(town)
+    except TownFileError as exc:
+        _fail(str(exc))
+    cfg = CollectConfig(drive=DriveConfig(town=town, minutes=minutes, seed=seed, traffic=traffic_kind))
+    with _progress() as bar:
+        task = bar.add_task(f"collect {town} {minutes:g} min {traffic}", total=1000)
+        result = collect(
+            cfg, on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m)
+        )
+    _emit(result.summary(), as_json)
+
+
 @app.command("figure")
 def figure(
-    kind: Annotated[str, typer.Argument(help="town")],
+    kind: Annotated[str, typer.Argument(help="town | bev")],
     out: Annotated[Path, typer.Option(help="PNG file to write")],
     town: Annotated[str, typer.Option(help="Town name or file")] = "Town01",
     traffic: Annotated[str, typer.Option(help="Traffic drawn on the map")] = "regular",
     seconds: Annotated[float, typer.Option(help="Simulated seconds before the snapshot")] = 30.0,
     seed: int = 0,
 ) -> None:
-    """Draw a figure. ``town``: lanes, lights, crosswalks, buildings, suite routes and traffic."""
-    if kind != "town":
-        _fail(f"unknown figure {kind!r}; available: town")
+    """Draw a figure. ``town``: lanes, lights, crosswalks, buildings, suite routes and traffic;
+    ``bev``: the paper's Fig. 2 (scene, LiDAR, ego BEV, a watched car's estimated BEV)."""
+    if kind not in ("town", "bev"):
+        _fail(f"unknown figure {kind!r}; available: town, bev")
+    if kind == "bev":
+        from lbw.figures import save_png
+        from lbw.figures_bev import bev_figure
+
+        try:
+            load = bev_figure(town, seed=seed, seconds=seconds)
+        except TownFileError as exc:
+            _fail(str(exc))
+        except ValueError as exc:
+            _fail(str(exc))
+        err.print(f"wrote {save_png(load, out)}")
+        return
     from lbw.figures import ROUTE_COLORS, draw_agents, draw_lights, draw_route, draw_town, save_png
     from lbw.sim.world import DT, Traffic, World, WorldConfig
 

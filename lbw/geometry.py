@@ -113,3 +113,74 @@ def segments_intersect(p1: Array, p2: Array, q1: Array, q2: Array) -> Array:
     d1, d2 = cross(q1, q2, p1), cross(q1, q2, p2)
     d3, d4 = cross(p1, p2, q1), cross(p1, p2, q2)
     return (d1 * d2 < 0) & (d3 * d4 < 0)
+
+
+# -- BEV pixel grids -----------------------------------------------------------------------------
+# A BEV grid is H x W cells of ``resolution`` [m / cell]; the viewer stands at ``viewer`` =
+# (column, row) in *corner* coordinates (cell (r, c) spans [c, c + 1) x [r, r + 1)), looking up:
+# forward = up (decreasing row), left = left (decreasing column). Pixel coordinates returned here
+# are OpenCV's: the centre of cell (r, c) is at (c, r).
+
+
+def local_to_pixel(points: Array, resolution: float, viewer: tuple[float, float]) -> Array:
+    """Agent-frame points ``(..., 2)`` [m] to pixel coordinates ``(..., 2)`` (column, row)."""
+    p = np.asarray(points, dtype=np.float64)
+    col = viewer[0] - p[..., 1] / resolution - 0.5
+    row = viewer[1] - p[..., 0] / resolution - 0.5
+    return np.stack([col, row], -1)
+
+
+def pixel_to_local(pixels: Array, resolution: float, viewer: tuple[float, float]) -> Array:
+    """Inverse of :func:`local_to_pixel`."""
+    q = np.asarray(pixels, dtype=np.float64)
+    x = (viewer[1] - q[..., 1] - 0.5) * resolution
+    y = (viewer[0] - q[..., 0] - 0.5) * resolution
+    return np.stack([x, y], -1)
+
+
+def world_to_pixel(points: Array, pose: Array, resolution: float, viewer: tuple[float, float]) -> Array:
+    """World points ``(..., P, 2)`` to the pixel grid of an agent at ``pose`` ``(..., 3)``."""
+    return local_to_pixel(world_to_local(points, pose), resolution, viewer)
+
+
+def pixel_to_world(pixels: Array, pose: Array, resolution: float, viewer: tuple[float, float]) -> Array:
+    return local_to_world(pixel_to_local(pixels, resolution, viewer), pose)
+
+
+def world_to_pixel_affine(pose: Array, resolution: float, viewer: tuple[float, float]) -> Array:
+    """``(2, 3)`` matrix ``A`` with ``pixel = A[:, :2] @ xy + A[:, 2]``: :func:`world_to_pixel`
+    for one pose as a single affine map (the hot path of the rasteriser)."""
+    px, py, yaw = float(pose[0]), float(pose[1]), float(pose[2])
+    c, s, k = np.cos(yaw), np.sin(yaw), 1.0 / resolution
+    return np.array(
+        [
+            [s * k, -c * k, viewer[0] - 0.5 - (s * px - c * py) * k],
+            [-c * k, -s * k, viewer[1] - 0.5 + (c * px + s * py) * k],
+        ]
+    )
+
+
+def pixel_to_raster_affine(
+    pose: Array,
+    resolution: float,
+    viewer: tuple[float, float],
+    raster_origin: Array,
+    raster_resolution: float,
+) -> Array:
+    """``(2, 3)`` affine map from BEV pixel coordinates to the pixel coordinates of a world
+    raster whose cell (r, c) spans ``x in origin_x + [c, c + 1) * res``, ``y in origin_y + [r, r + 1)
+    * res`` (rows grow with y). Feed it to ``cv2.warpAffine(..., flags=WARP_INVERSE_MAP)``."""
+    # pixel (u, v) -> agent frame -> world, written out (this runs once per rendered BEV)
+    px, py, yaw = float(pose[0]), float(pose[1]), float(pose[2])
+    c, s = np.cos(yaw), np.sin(yaw)
+    k = resolution / raster_resolution
+    u0, v0 = viewer[0] - 0.5, viewer[1] - 0.5  # pixel of the viewer, centre coordinates
+    # local x = (v0 - v) * res, y = (u0 - u) * res; world = p + R(yaw) (x, y)
+    ox = (px - float(raster_origin[0])) / raster_resolution - 0.5
+    oy = (py - float(raster_origin[1])) / raster_resolution - 0.5
+    return np.array(
+        [
+            [s * k, -c * k, ox + (c * v0 - s * u0) * k],
+            [-c * k, -s * k, oy + (s * v0 + c * u0) * k],
+        ]
+    )

@@ -8,6 +8,7 @@ from shapely.geometry import LineString, Polygon
 from test_world import RAY, _brute_force, _ray_world, _world
 
 from lbw.perception.lidar import HitKind, LidarConfig, scan
+from lbw.sim.world import World
 
 
 def test_scan_matches_brute_force() -> None:
@@ -24,7 +25,8 @@ def test_scan_matches_brute_force() -> None:
     assert np.isclose(s.angles[0], w.pose[0, 2])
 
 
-def test_car_behind_a_building_is_not_hit() -> None:
+def hidden_pair_world() -> World:
+    """Two cars in Town02, 15-35 m apart with a building between them (synced, speeds 0)."""
     w = _world(vehicles=2)
     town = w.town
     buildings = [Polygon(b) for b in town.buildings]
@@ -52,6 +54,11 @@ def test_car_behind_a_building_is_not_hit() -> None:
     w.pose[1] = (*pb, float(b.heading_at(sb)))
     w.speed[:] = 0.0
     w.step()  # syncs the space (background vehicles: the expert moves them a few centimetres)
+    return w
+
+
+def test_car_behind_a_building_is_not_hit() -> None:
+    w = hidden_pair_world()
     s = scan(w, 0, LidarConfig(rays=720, max_range=40.0))
     assert 1 not in s.hits_per_object(HitKind.VEHICLE)
     # occlusion is symmetric: the hidden car does not see the first one either

@@ -90,6 +90,17 @@ def plan_lanes(town: Town, start: RouteAnchor, goal: RouteAnchor) -> list[int]:
     raise NoRouteError(f"no route in {town.name} from lane {start.lane} to lane {goal.lane}")
 
 
+def movement_for_turn(heading_change: float) -> Movement:
+    """The command of a junction passage that turns the heading by ``heading_change`` [rad]
+    (from the road lane before it to the road lane after it); a U-turn counts as a left."""
+    dh = (heading_change + math.pi) % (2 * math.pi) - math.pi
+    if abs(dh) > math.radians(150):
+        return Movement.LEFT
+    if abs(dh) < math.radians(30):
+        return Movement.STRAIGHT
+    return Movement.LEFT if dh > 0 else Movement.RIGHT
+
+
 def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | None) -> Route:
     """Dense route along ``lane_ids`` from ``start_s`` on the first lane to ``end_s`` on the last
     (``None`` = its end)."""
@@ -147,15 +158,7 @@ def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | 
         kind = town.junctions[jid].kind if jid is not None else JunctionKind.CORNER
         if kind == JunctionKind.CORNER:
             continue
-        h_in = yaw[max(j0 - 1, 0)]
-        h_out = yaw[min(j1, n - 1)]
-        dh = (h_out - h_in + math.pi) % (2 * math.pi) - math.pi
-        if abs(dh) > math.radians(150):
-            mv = Movement.LEFT
-        elif abs(dh) < math.radians(30):
-            mv = Movement.STRAIGHT
-        else:
-            mv = Movement.LEFT if dh > 0 else Movement.RIGHT
+        mv = movement_for_turn(float(yaw[min(j1, n - 1)] - yaw[max(j0 - 1, 0)]))
         lead = int(round(COMMAND_LEAD / ROUTE_SPACING))
         command[max(j0 - lead, 0) : j1] = mv
     return Route(list(lane_ids), xy, yaw, curvature, lane_at, command, stop_group, yield_zone, junction)

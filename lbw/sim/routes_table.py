@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from lbw.sim._expert_kernel import project_progress
-from lbw.sim.planner import Route
+from lbw.sim.planner import COMMAND_LEAD, ROUTE_SPACING, Route
 
 CAPACITY = 1536  # route points per vehicle row
 
@@ -47,8 +47,20 @@ class RouteTable:
             start -= drop
         n = min(len(route), self.capacity - start)
         self._write(i, start, route, n)
+        self._carry_command_back(i, start, route)
         self.size[i] = start + n
         self.last_lane[i] = route.lanes[-1]
+
+    def _carry_command_back(self, i: int, start: int, route: Route) -> None:
+        """A route that begins just before a junction passage gives its command to the
+        ``COMMAND_LEAD`` metres before the passage, and those lie on the row's earlier part."""
+        passage = np.nonzero(route.junction)[0]
+        if not len(passage) or route.command[passage[0]] == 0:
+            return
+        back = int(round(COMMAND_LEAD / ROUTE_SPACING)) - int(passage[0])
+        if back > 0:
+            seg = self.command[i, max(start - back, 0) : start]
+            seg[seg == 0] = route.command[passage[0]]
 
     def _write(self, i: int, at: int, route: Route, n: int) -> None:
         sl = slice(at, at + n)

@@ -1,0 +1,46 @@
+"""Where artifacts live and how configs name them (DESIGN.md section 4).
+
+A step's artifact folder is ``runs/<kind>/<hash>/`` where the hash is a stable content hash of
+its frozen config; ``LBW_RUNS_DIR`` moves ``runs/``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+
+def runs_dir() -> Path:
+    return Path(os.environ.get("LBW_RUNS_DIR", "runs"))
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, float):
+        return round(value, 12)
+    return value
+
+
+def config_dict(config: Any) -> dict:
+    """A frozen dataclass config as plain JSON data."""
+    out = _plain(config)
+    assert isinstance(out, dict)
+    return out
+
+
+def config_hash(config: Any, salt: str = "") -> str:
+    """Stable 16-hex-digit content hash of a config (and a format ``salt``)."""
+    text = json.dumps(config_dict(config), sort_keys=True, separators=(",", ":")) + salt
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -1,0 +1,1 @@
+"""BEV rendering in any agent frame and the visibility map."""

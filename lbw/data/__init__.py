@@ -1,0 +1,1 @@
+"""Collection under a time budget, LbW sample extraction, the dataset store and torch datasets."""

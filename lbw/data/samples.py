@@ -1,0 +1,281 @@
+"""LbW and ego samples from a drive (DESIGN.md section 3), and how good the estimates are.
+
+Ego samples: at every frame with ``K`` future waypoints in the same segment, the ego's true pose
+is the viewer, its route command and speed are the conditions, its true future positions the
+labels. LbW samples: for every confirmed vehicle track and every frame in its span, the viewer is
+the track's smoothed pose, speed and command are read off the track, and the labels are the
+track's smoothed future positions in the track's frame. A candidate whose future is not tracked
+far enough, whose track has a long gap, or whose command the track does not show is dropped, and
+the reason counted.
+
+The BEV itself is not stored: a sample names its frame, viewer pose, which detection is the
+viewer itself (not drawn) and whether the ego's box is drawn (LbW samples: the watched car sees
+the ego). :func:`sample_scene` turns that into a :class:`lbw.bev.render.Scene`.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from lbw.bev.render import BevRenderer, Scene
+from lbw.data.commands import JunctionMap, infer_command
+from lbw.data.drive import DriveLog, DriveTruth
+from lbw.data.tracks import TrackHistory, track_histories
+from lbw.geometry import box_corners, world_to_local, wrap_angle
+from lbw.perception.lidar import HitKind
+from lbw.sim.town import Town
+from lbw.sim.vehicles import VehicleParams
+
+EGO, LBW = 0, 1
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    waypoints: int = 5  # K
+    waypoint_step: int = 5  # [frames] between waypoints (0.5 s)
+    min_track_hits: int = 5  # observations before a track is watched
+    max_gap: int = 5  # [frames] longest unobserved stretch allowed in a watched stretch
+    smoothing_window: int = 5  # [frames] half-width of the track smoother
+    command_horizon: int = 300  # [frames] of a track's past and future the command inference reads
+
+    @property
+    def horizon(self) -> int:
+        return self.waypoints * self.waypoint_step
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Arrays over samples ``(S, ...)``. ``true_*`` are the simulator's truth, for evaluation."""
+
+    frame: np.ndarray  # (S,) int32
+    source: np.ndarray  # (S,) int8 EGO or LBW
+    pose: np.ndarray  # (S, 3) viewer pose the BEV is drawn from [m, m, rad]
+    exclude: np.ndarray  # (S,) int64 detection row of the viewer itself (not drawn), -1 if none
+    speed: np.ndarray  # (S,) float32 [m/s]
+    command: np.ndarray  # (S,) int8
+    waypoints: np.ndarray  # (S, K, 2) float32 [m], viewer frame
+    track: np.ndarray  # (S,) int32 track id, -1 for ego samples
+    true_index: np.ndarray  # (S,) int32 vehicle index
+    true_pose: np.ndarray  # (S, 3)
+    true_speed: np.ndarray  # (S,) float32
+    true_command: np.ndarray  # (S,) int8
+    true_waypoints: np.ndarray  # (S, K, 2) float32, in the vehicle's true frame
+    truth_valid: np.ndarray  # (S,) bool: the true vehicle was not respawned within the horizon
+
+    def __len__(self) -> int:
+        return len(self.frame)
+
+    @staticmethod
+    def concat(parts: list[Samples]) -> Samples:
+        return Samples(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(Samples)))
+
+
+def sample_scene(
+    log: DriveLog, vehicle: VehicleParams, frame: int, exclude: int, draw_ego: bool, pedestrian_radius: float
+) -> Scene:
+    """What the ego perceived at ``frame``: its detections (minus row ``exclude``), its own box
+    when ``draw_ego``, the lights it saw and its visibility polygon."""
+    lo, hi = int(log.det_offset[frame]), int(log.det_offset[frame + 1])
+    rows = np.arange(lo, hi)
+    rows = rows[rows != exclude]
+    kind = log.det_kind[rows]
+    veh = rows[kind == HitKind.VEHICLE]
+    poses = np.concatenate(
+        [
+            np.c_[log.det_xy[veh], log.det_yaw[veh]],
+            log.ego_pose[frame : frame + 1] if draw_ego else np.zeros((0, 3)),
+        ]
+    )
+    return Scene(
+        box_corners(poses, vehicle.length, vehicle.width),
+        log.det_xy[rows[kind == HitKind.PEDESTRIAN]].astype(np.float64),
+        pedestrian_radius,
+        log.lights[frame],
+        log.visibility_polygon(frame),
+    )
+
+
+def ego_samples(log: DriveLog, truth: DriveTruth, cfg: SampleConfig) -> Samples:
+    h, k = cfg.horizon, np.arange(1, cfg.waypoints + 1) * cfg.waypoint_step
+    t = np.arange(log.frames - h)
+    t = t[log.segment[t + h] == log.segment[t]]
+    fut = log.ego_pose[t[:, None] + k[None, :], :2]  # (S, K, 2)
+    wp = world_to_local(fut, log.ego_pose[t]).astype(np.float32)
+    n = len(t)
+    return Samples(
+        t.astype(np.int32),
+        np.full(n, EGO, np.int8),
+        log.ego_pose[t],
+        np.full(n, -1, np.int64),
+        log.ego_speed[t].astype(np.float32),
+        log.ego_command[t],
+        wp,
+        np.full(n, -1, np.int32),
+        np.zeros(n, np.int32),
+        log.ego_pose[t],
+        log.ego_speed[t].astype(np.float32),
+        log.ego_command[t],
+        wp,
+        np.ones(n, bool),
+    )
+
+
+def _track_samples(
+    track: TrackHistory,
+    log: DriveLog,
+    truth: DriveTruth,
+    junctions: JunctionMap,
+    cfg: SampleConfig,
+    drops: Counter,
+) -> Samples | None:
+    h = cfg.horizon
+    first, last = int(track.frames[0]), int(track.frames[-1])
+    span = np.arange(first, last + 1)  # every frame of the track
+    xy, speed, yaw = track.smooth(span, cfg.smoothing_window)
+    candidates = np.arange(first, last + 1)
+    keep, commands = [], []
+    for t in candidates:
+        if t + h > last:
+            drops["future_not_tracked"] += 1
+            continue
+        if log.segment[t + h] != log.segment[t]:
+            drops["ego_respawned"] += 1
+            continue
+        if track.max_gap(int(t), int(t + h)) > cfg.max_gap:
+            drops["track_gap"] += 1
+            continue
+        now = int(t - span[0])
+        lo, hi = max(now - cfg.command_horizon, 0), min(now + cfg.command_horizon, len(span) - 1)
+        cmd = infer_command(junctions, xy[lo : hi + 1], yaw[lo : hi + 1], now - lo)
+        if cmd is None:
+            drops["command_unknown"] += 1
+            continue
+        keep.append(int(t))
+        commands.append(cmd)
+    if not keep:
+        return None
+    frames = np.array(keep)
+    i = frames - span[0]
+    steps = np.arange(1, cfg.waypoints + 1) * cfg.waypoint_step
+    pose = np.c_[xy[i], yaw[i]]
+    wp = world_to_local(xy[i[:, None] + steps[None, :]], pose).astype(np.float32)
+    # the viewer's own detection at t (if it was observed then) is not drawn
+    obs = {int(f): int(r) for f, r in zip(track.frames, track.detection, strict=True)}
+    exclude = np.array([obs.get(int(f), -1) for f in frames], np.int64)
+    # truth: the vehicle behind most of the track's observations
+    vals, counts = np.unique(track.truth, return_counts=True)
+    v = int(vals[np.argmax(counts)])
+    true_pose = truth.pose[frames, v].astype(np.float64)
+    true_future = truth.pose[frames[:, None] + steps[None, :], v, :2].astype(np.float64)
+    true_wp = world_to_local(true_future, true_pose).astype(np.float32)
+    window = frames[:, None] + np.arange(1, h + 1)[None, :]
+    valid = ~truth.jumped[window, v].any(axis=1)
+    n = len(frames)
+    return Samples(
+        frames.astype(np.int32),
+        np.full(n, LBW, np.int8),
+        pose,
+        exclude,
+        speed[i].astype(np.float32),
+        np.array(commands, np.int8),
+        wp,
+        np.full(n, track.id, np.int32),
+        np.full(n, v, np.int32),
+        true_pose,
+        truth.speed[frames, v],
+        truth.command[frames, v],
+        true_wp,
+        valid,
+    )
+
+
+def lbw_samples(
+    log: DriveLog, truth: DriveTruth, town: Town, cfg: SampleConfig
+) -> tuple[Samples | None, Counter]:
+    """LbW samples of every watched vehicle, and the counts of dropped candidates by reason."""
+    junctions = JunctionMap(town)
+    drops: Counter = Counter()
+    rows = np.nonzero((log.det_kind == HitKind.VEHICLE) & (log.det_track >= 0))[0]
+    parts = []
+    for track in track_histories(
+        log.det_frame(), log.det_track, log.det_xy, log.det_yaw, log.det_truth, rows
+    ):
+        if len(track.frames) < cfg.min_track_hits:
+            drops["short_track"] += int(track.frames[-1] - track.frames[0] + 1)
+            continue
+        s = _track_samples(track, log, truth, junctions, cfg, drops)
+        if s is not None:
+            parts.append(s)
+    return (Samples.concat(parts) if parts else None), drops
+
+
+def estimation_metrics(samples: Samples) -> dict[str, float]:
+    """How good the LbW estimates are against the truth (valid samples only)."""
+    m = (samples.source == LBW) & samples.truth_valid
+    if not m.any():
+        return {
+            "command_accuracy": float("nan"),
+            "speed_mae": float("nan"),
+            "waypoint_ade": float("nan"),
+            "waypoint_fde": float("nan"),
+            "pose_error": float("nan"),
+            "heading_error_deg": float("nan"),
+        }
+    err = np.linalg.norm(samples.waypoints[m] - samples.true_waypoints[m], axis=-1)  # (S, K)
+    return {
+        "command_accuracy": float((samples.command[m] == samples.true_command[m]).mean()),
+        "speed_mae": float(np.abs(samples.speed[m] - samples.true_speed[m]).mean()),
+        "waypoint_ade": float(err.mean()),
+        "waypoint_fde": float(err[:, -1].mean()),
+        "pose_error": float(np.linalg.norm(samples.pose[m, :2] - samples.true_pose[m, :2], axis=1).mean()),
+        "heading_error_deg": float(
+            np.degrees(np.abs(wrap_angle(samples.pose[m, 2] - samples.true_pose[m, 2]))).mean()
+        ),
+    }
+
+
+def bev_iou(
+    samples: Samples,
+    log: DriveLog,
+    truth: DriveTruth,
+    renderer: BevRenderer,
+    vehicle: VehicleParams,
+    pedestrian_radius: float,
+    stride: int = 1,
+) -> dict[str, float]:
+    """Vehicle-channel IoU of the estimated BEV of each watched vehicle (in its tracked frame)
+    against its true BEV (every other vehicle, ego included, from its true pose), pooled over
+    samples, inside and outside the part of the grid the ego perceived."""
+    idx = np.nonzero((samples.source == LBW) & samples.truth_valid)[0][::stride]
+    n = renderer.config.size
+    est, true = np.zeros((n, n), np.uint8), np.zeros((n, n), np.uint8)
+    vis = np.zeros((n, n), np.uint8)
+    inter = np.zeros(2)
+    union = np.zeros(2)
+    for s in idx:
+        f, v = int(samples.frame[s]), int(samples.true_index[s])
+        scene = sample_scene(log, vehicle, f, int(samples.exclude[s]), True, pedestrian_radius)
+        est.fill(0)
+        vis.fill(0)
+        true.fill(0)
+        a = renderer.affine(samples.pose[s])
+        renderer.render_boxes(a, scene.boxes, est)
+        if scene.visibility is not None:
+            renderer.render_visibility(a, scene.visibility, vis)
+        others = np.delete(truth.pose[f].astype(np.float64), v, axis=0)
+        renderer.render_boxes(
+            renderer.affine(samples.true_pose[s]), box_corners(others, vehicle.length, vehicle.width), true
+        )
+        for k, region in enumerate((vis > 0, vis == 0)):
+            e, g = est[region] > 0, true[region] > 0
+            inter[k] += (e & g).sum()
+            union[k] += (e | g).sum()
+    iou = np.where(union > 0, inter / np.maximum(union, 1), np.nan)
+    return {
+        "bev_iou_visible": float(iou[0]),
+        "bev_iou_occluded": float(iou[1]),
+        "bev_iou_samples": int(len(idx)),
+    }

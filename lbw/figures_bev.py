@@ -1,0 +1,132 @@
+"""The paper's Fig. 2 for a real frame of a real drive (``lbw figure bev``): (a) the reference
+top-down scene, (b) the ego's LiDAR rays, hits and detections, (c) the ego's BEV with the
+visibility overlay and its future waypoints, (d) the estimated BEV of one watched vehicle (the ego's
+box drawn in it) with that vehicle's tracked future waypoints."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from lbw.bev.render import VISIBILITY, BevRenderer, Channel
+from lbw.data.drive import DriveConfig, drive
+from lbw.data.samples import EGO, LBW, SampleConfig, Samples, ego_samples, lbw_samples, sample_scene
+from lbw.figures import draw_agents, draw_lights, draw_town
+from lbw.geometry import box_corners, local_to_pixel, local_to_world, world_to_local
+from lbw.perception.lidar import HitKind
+from lbw.sim.pedestrians import PedestrianConfig
+from lbw.sim.town import load_town
+from lbw.sim.vehicles import VehicleParams
+
+PANEL = 384  # [px]
+BEV_COLORS = {  # BGR, drawn in this order
+    Channel.ROAD: (85, 85, 85),
+    Channel.MARKING: (235, 235, 235),
+    Channel.GREEN: (60, 200, 60),
+    Channel.YELLOW: (40, 220, 240),
+    Channel.RED: (40, 40, 220),
+    Channel.PEDESTRIAN: (30, 140, 250),
+    Channel.VEHICLE: (200, 120, 40),
+}
+
+
+def bev_image(planes: np.ndarray, scale: int) -> np.ndarray:
+    """Colour composite of BEV planes ``(8, H, W)``; cells the ego did not perceive are dimmed."""
+    h, w = planes.shape[1:]
+    img = np.full((h, w, 3), (190, 205, 190), np.uint8)
+    for ch, color in BEV_COLORS.items():
+        img[planes[ch] > 0] = color
+    dim = np.where(planes[VISIBILITY, ..., None] > 0, 1.0, 0.45)
+    img = (img * dim).astype(np.uint8)
+    return cv2.resize(img, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
+
+
+def _waypoints(img: np.ndarray, wp: np.ndarray, renderer: BevRenderer, scale: int, color) -> None:
+    px = (local_to_pixel(wp, renderer.config.resolution, renderer.config.viewer) + 0.5) * scale
+    for p in px:
+        cv2.circle(img, (int(p[0]), int(p[1])), 5, color, -1, cv2.LINE_AA)
+
+
+def _label(img: np.ndarray, text: str) -> None:
+    cv2.rectangle(img, (0, 0), (img.shape[1], 26), (255, 255, 255), -1)
+    cv2.putText(img, text, (6, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (20, 20, 20), 1, cv2.LINE_AA)
+
+
+def _pick(samples: Samples, log) -> tuple[int, int]:
+    """A frame whose watched vehicle is near the ego and moving (the clearest picture)."""
+    lbw = np.nonzero(samples.source == LBW)[0]
+    if not len(lbw):
+        raise ValueError("no watched vehicle in this drive; try another seed or more seconds")
+    dist = np.linalg.norm(samples.pose[lbw, :2] - log.ego_pose[samples.frame[lbw], :2], axis=1)
+    ego_speed = log.ego_speed[samples.frame[lbw]]
+    score = np.where((samples.speed[lbw] > 2.0) & (ego_speed > 3.0), 0.0, 100.0) + np.abs(dist - 12.0)
+    s = int(lbw[np.argmin(score)])
+    ego = np.nonzero((samples.source == EGO) & (samples.frame == samples.frame[s]))[0]
+    if not len(ego):
+        raise ValueError("the chosen frame has no ego sample")
+    return int(ego[0]), s
+
+
+def bev_figure(town_name: str = "Town01", seed: int = 0, seconds: float = 40.0) -> np.ndarray:
+    cfg = DriveConfig(town=town_name, minutes=seconds / 60.0, seed=seed)
+    log, truth = drive(cfg)
+    town = load_town(town_name)
+    scfg = SampleConfig()
+    ego = ego_samples(log, truth, scfg)
+    watched, _ = lbw_samples(log, truth, town, scfg)
+    if watched is None:
+        raise ValueError("no watched vehicle in this drive; try another seed or more seconds")
+    samples = Samples.concat([ego, watched])
+    e, j = _pick(samples, log)
+    t = int(samples.frame[e])
+    vp, ped_r = VehicleParams(), PedestrianConfig().radius
+    renderer = BevRenderer(town)
+    scale = PANEL // renderer.config.size
+    # (a) and (b): north-up crops of the town around the ego
+    ppm = PANEL / 48.0
+    full, cv = draw_town(town, px_per_m=ppm)
+    draw_lights(full, cv, town, truth.lights[t])
+    poses = truth.pose[t].astype(np.float64)
+    ref = full.copy()
+    draw_agents(ref, cv, poses, vp.length, vp.width, ego=0, pedestrians=truth.ped_xy[t])
+    outline = box_corners(samples.pose[j], vp.length + 1.0, vp.width + 1.0)
+    cv2.polylines(ref, [cv.px(outline)], True, (200, 60, 200), 3, cv2.LINE_AA, shift=2)
+    centre = cv.px(log.ego_pose[t, :2]) // 4
+    x0, y0 = int(centre[0]) - PANEL // 2, int(centre[1]) - PANEL // 2
+
+    def crop(img: np.ndarray) -> np.ndarray:
+        pad = np.pad(img, ((PANEL, PANEL), (PANEL, PANEL), (0, 0)), constant_values=255)
+        return pad[y0 + PANEL : y0 + 2 * PANEL, x0 + PANEL : x0 + 2 * PANEL].copy()
+
+    a = crop(ref)
+    rays = (full * 0.6).astype(np.uint8)
+    ends = log.visibility_polygon(t)
+    o = tuple(int(v) for v in cv.px(log.ego_pose[t, :2]))
+    for p in cv.px(ends)[::2]:
+        cv2.line(rays, o, (int(p[0]), int(p[1])), (90, 200, 250), 1, cv2.LINE_AA, shift=2)
+    hit = log.lidar_ranges[t] < cfg.lidar.max_range - 1e-3
+    for p in cv.px(ends[hit]):
+        cv2.circle(rays, (int(p[0]), int(p[1])), 2 * 4, (255, 255, 255), -1, cv2.LINE_AA, shift=2)
+    lo, hi = int(log.det_offset[t]), int(log.det_offset[t + 1])
+    veh = np.arange(lo, hi)[log.det_kind[lo:hi] == HitKind.VEHICLE]
+    for c in box_corners(np.c_[log.det_xy[veh], log.det_yaw[veh]], vp.length, vp.width):
+        cv2.polylines(rays, [cv.px(c)], True, (60, 230, 60), 2, cv2.LINE_AA, shift=2)
+    draw_agents(rays, cv, log.ego_pose[t : t + 1], vp.length, vp.width, ego=0)
+    b = crop(rays)
+    # (c) the ego's BEV, (d) the watched car's estimated BEV
+    c = bev_image(renderer.render(samples.pose[e], sample_scene(log, vp, t, -1, False, ped_r)), scale)
+    _waypoints(c, samples.waypoints[e], renderer, scale, (40, 40, 230))
+    d_scene = sample_scene(log, vp, t, int(samples.exclude[j]), True, ped_r)
+    d = bev_image(renderer.render(samples.pose[j], d_scene), scale)
+    ego_in_j = world_to_local(local_to_world(samples.waypoints[e], samples.pose[e]), samples.pose[j])
+    _waypoints(d, ego_in_j, renderer, scale, (40, 40, 230))
+    _waypoints(d, samples.waypoints[j], renderer, scale, (200, 60, 200))
+    for img in (c, d):  # the viewer, for orientation
+        v = (np.array(renderer.config.viewer) * scale).astype(int)
+        cv2.drawMarker(img, (int(v[0]), int(v[1])), (255, 255, 255), cv2.MARKER_TRIANGLE_UP, 14, 2)
+    _label(a, "(a) scene: ego red, watched car outlined")
+    _label(b, "(b) LiDAR rays, hits, detections")
+    _label(c, "(c) ego BEV + visibility, ego waypoints")
+    _label(d, "(d) watched car's estimated BEV, both futures")
+    gap = np.full((PANEL, 6, 3), 255, np.uint8)
+    return np.hstack([a, gap, b, gap, c, gap, d])

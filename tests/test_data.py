@@ -1,0 +1,123 @@
+"""Collection, the dataset store's errors, and the torch dataset (shapes, augmentation, noise)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lbw.data.collect import CollectConfig, collect
+from lbw.data.drive import DriveConfig
+from lbw.data.samples import EGO, LBW
+from lbw.data.store import DATA_FILE, META_FILE, DatasetError, read_dataset
+from lbw.data.torch_dataset import AugmentConfig, BevDataset
+from lbw.geometry import local_to_world
+from lbw.sim.world import Traffic
+
+CFG = CollectConfig(drive=DriveConfig(town="Town01", minutes=0.25, seed=3, traffic=Traffic.DENSE))
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory):
+    runs = tmp_path_factory.mktemp("runs")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("LBW_RUNS_DIR", str(runs))
+    result = collect(CFG)
+    yield result
+    mp.undo()
+
+
+def test_collect_stores_samples_meta_and_is_reused(collected, monkeypatch) -> None:
+    monkeypatch.setenv("LBW_RUNS_DIR", str(collected.path.parent.parent))
+    meta = collected.meta
+    assert not collected.reused and collected.path.name == CFG.key()
+    c = meta["counts"]
+    assert c["frames"] == 150 and c["ego_samples"] == 150 - 25 and c["lbw_samples"] > 0
+    assert set(meta["estimation"]) >= {"command_accuracy", "speed_mae", "waypoint_ade", "bev_iou_visible"}
+    assert meta["data_bytes"] == (collected.path / DATA_FILE).stat().st_size
+    again = collect(CFG)
+    assert again.reused and again.meta == meta
+    summary = again.summary()
+    assert set(summary) >= {"dataset", "ego_samples", "lbw_samples", "lbw_per_ego", "wall_s", "bytes"}
+
+
+def test_samples_are_consistent(collected) -> None:
+    data = read_dataset(collected.path)
+    s = data.samples
+    ego = s.source == EGO
+    # ego labels are the true future: the first waypoint is about 0.5 s of driving ahead
+    ahead = s.waypoints[ego, 0, 0]
+    np.testing.assert_allclose(ahead, s.speed[ego] * 0.5, atol=1.0)
+    lbw = s.source == LBW
+    assert (s.track[lbw] >= 0).all() and (s.track[ego] == -1).all()
+    assert (s.exclude[lbw] >= 0).mean() > 0.8  # the watched car's own detection is known
+    own = s.exclude[lbw][s.exclude[lbw] >= 0]
+    assert (data.log.det_track[own] == s.track[lbw][s.exclude[lbw] >= 0]).all()
+    err = np.linalg.norm(s.waypoints[lbw] - s.true_waypoints[lbw], axis=-1).mean()
+    assert err < 0.5
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    dst.mkdir()
+    for name in (META_FILE, DATA_FILE):
+        (dst / name).write_bytes((src / name).read_bytes())
+    return dst
+
+
+def test_reader_refuses_unknown_versions_and_truncated_files(collected, tmp_path) -> None:
+    bad = _copy(collected.path, tmp_path / "version")
+    meta = json.loads((bad / META_FILE).read_text())
+    meta["version"] = 99
+    (bad / META_FILE).write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match="version 99 is not supported"):
+        read_dataset(bad)
+    cut = _copy(collected.path, tmp_path / "truncated")
+    data = (cut / DATA_FILE).read_bytes()
+    (cut / DATA_FILE).write_bytes(data[: len(data) // 2])
+    with pytest.raises(DatasetError, match="truncated"):
+        read_dataset(cut)
+    # even when meta.json is made to agree, the zip itself is unreadable
+    meta = json.loads((cut / META_FILE).read_text())
+    meta["data_bytes"] = len(data) // 2
+    (cut / META_FILE).write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match="unreadable"):
+        read_dataset(cut)
+    with pytest.raises(DatasetError, match="not a dataset folder"):
+        read_dataset(tmp_path / "nowhere")
+    (tmp_path / "garbled").mkdir()
+    (tmp_path / "garbled" / META_FILE).write_text("{")
+    with pytest.raises(DatasetError, match="not valid JSON"):
+        read_dataset(tmp_path / "garbled")
+
+
+def test_torch_dataset_items_augmentation_and_noise(collected) -> None:
+    data = read_dataset(collected.path)
+    plain = BevDataset(data, "both")
+    item = plain[0]
+    assert item["bev"].shape == (7, 96, 96) and item["visibility"].shape == (1, 96, 96)
+    assert item["waypoints"].shape == (5, 2) and item["command"].dtype == torch.int64
+    assert len(BevDataset(data, "ego")) + len(BevDataset(data, "lbw")) == len(plain)
+    aug = BevDataset(data, "lbw", augment=AugmentConfig(), seed=1)
+    a, b = aug[3], aug[3]
+    assert torch.equal(a["bev"], b["bev"]) and torch.equal(a["waypoints"], b["waypoints"])  # reproducible
+    aug.set_epoch(1)
+    c = aug[3]
+    assert not torch.equal(a["waypoints"], c["waypoints"])
+    # labels move with the viewer: the augmented waypoints name the same world points, and the
+    # BEV is rendered from the moved pose
+    row = int(a["index"])
+    s = data.samples
+    aug.set_epoch(0)
+    pose, wp = aug.viewpoint(row)
+    np.testing.assert_allclose(
+        local_to_world(wp, pose), local_to_world(s.waypoints[row], s.pose[row]), atol=1e-4
+    )
+    assert 0 < np.linalg.norm(pose[:2] - s.pose[row, :2]) <= 1.0 + 1e-9
+    assert abs(pose[2] - s.pose[row, 2]) <= np.radians(5.0) + 1e-9
+    assert torch.equal(a["bev"], torch.from_numpy(aug.render(row, pose)[:7].astype(np.float32)))
+    noisy = BevDataset(data, "both", wp_noise=0.5, seed=2)
+    diff = np.abs(noisy.waypoints - s.waypoints).sum(axis=(1, 2))
+    assert (diff[s.source == EGO] == 0).all() and (diff[s.source == LBW] > 0).all()
