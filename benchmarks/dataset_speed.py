@@ -3,9 +3,9 @@
     python benchmarks/dataset_speed.py [--minutes 2] [--repeats 3]
 
 Collects (or reuses) a Town01 dense dataset, then on one thread (torch and OpenCV) measures
-samples/s through a DataLoader (batch 64, no workers) with augmentation, over ego + LbW samples,
-as the median of several passes. For the alternative design it measures the bytes per sample of
-bit-packed rendered planes (8 planes = 1 byte per cell) next to the stored scene records.
+samples/s through a DataLoader (batch 64, no workers, batched fetch) with augmentation, over
+ego + LbW samples, as the median of several passes. For the alternative design it gives the bytes
+per sample of bit-packed rendered planes (8 planes = 1 byte per cell) next to the stored records.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from torch.utils.data import DataLoader
 from lbw.data.collect import CollectConfig, collect
 from lbw.data.drive import DriveConfig
 from lbw.data.store import read_dataset
-from lbw.data.torch_dataset import AugmentConfig, BevDataset
+from lbw.data.torch_dataset import AugmentConfig, BevDataset, keep_batch
 
 
 def main() -> None:
@@ -41,7 +41,14 @@ def main() -> None:
     rates = []
     for _ in range(args.repeats):
         start = time.perf_counter()
-        for batch in DataLoader(sub, batch_size=64, shuffle=True, generator=torch.Generator().manual_seed(0)):
+        loader = DataLoader(
+            sub,
+            batch_size=64,
+            shuffle=True,
+            generator=torch.Generator().manual_seed(0),
+            collate_fn=keep_batch,
+        )
+        for batch in loader:
             assert batch["bev"].shape[1] == 7
         rates.append(n / (time.perf_counter() - start))
     size = ds.renderer.config.size

@@ -121,3 +121,15 @@ def test_torch_dataset_items_augmentation_and_noise(collected) -> None:
     noisy = BevDataset(data, "both", wp_noise=0.5, seed=2)
     diff = np.abs(noisy.waypoints - s.waypoints).sum(axis=(1, 2))
     assert (diff[s.source == EGO] == 0).all() and (diff[s.source == LBW] > 0).all()
+
+
+def test_batched_fetch_equals_single_items(collected) -> None:
+    ds = BevDataset(read_dataset(collected.path), "both", augment=AugmentConfig(), seed=4)
+    batch = next(iter(ds.loader(batch_size=8, shuffle=True, seed=0)))
+    assert batch["bev"].shape == (8, 7, 96, 96) and batch["waypoints"].shape == (8, 5, 2)
+    rows = batch["index"].tolist()
+    position = {int(r): i for i, r in enumerate(ds.rows)}
+    for k, row in enumerate(rows):
+        item = ds[position[row]]
+        for key in ("bev", "visibility", "waypoints", "command", "source"):
+            assert torch.equal(batch[key][k], item[key]), key

@@ -3,8 +3,9 @@ on the fly from the perception records, with LBC's augmentation.
 
 Augmentation moves the viewer, not the picture: a lateral shift of up to ``shift`` metres and a
 rotation of up to ``rotation`` degrees (uniform), the BEV is rendered from the moved pose (so no
-borders appear) and the waypoints are re-expressed in the moved frame. Each item's draw depends
-on (seed, epoch, index) only, so runs are reproducible with any number of loader workers.
+borders appear) and the waypoints are re-expressed in the moved frame. The draws of an epoch are
+made for all samples at once from (seed, epoch), so runs are reproducible with any number of
+loader workers; call :meth:`BevDataset.set_epoch` at each epoch.
 ``wp_noise`` adds fixed Gaussian noise [m] to the LbW labels (the refurbishment study).
 """
 
@@ -15,12 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import DataLoader, Dataset
 
 from lbw.bev.render import NUM_CHANNELS, NUM_PLANES, BevConfig, BevRenderer, Scene
 from lbw.data.samples import EGO, LBW
 from lbw.data.store import StoredDataset
-from lbw.geometry import box_corners, compose, world_to_local
+from lbw.geometry import box_corners, wrap_angle
 from lbw.perception.lidar import HitKind
 from lbw.sim.pedestrians import PedestrianConfig
 from lbw.sim.town import load_town
@@ -60,6 +61,8 @@ class BevDataset(Dataset):
         self.epoch = 0
         log, s = data.log, data.samples
         self.renderer = BevRenderer(load_town(data.meta["config"]["drive"]["town"]), bev)
+        size = self.renderer.config.size
+        self._out = np.zeros((NUM_PLANES, size, size), np.uint8)  # render buffer, reused
         vp = VehicleParams()
         self.pedestrian_radius = PedestrianConfig().radius
         want = {Source.EGO: [EGO], Source.LBW: [LBW], Source.BOTH: [EGO, LBW]}[self.source]
@@ -78,9 +81,29 @@ class BevDataset(Dataset):
                 np.random.default_rng([seed, 7]).normal(0.0, wp_noise, s.waypoints.shape).astype(np.float32)
             )
             self.waypoints[s.source == LBW] += noise[s.source == LBW]
+        self.set_epoch(0)
 
     def set_epoch(self, epoch: int) -> None:
+        """Draw this epoch's augmentation for every sample at once (one generator per (seed,
+        epoch), so the draws do not depend on loader workers or item order)."""
         self.epoch = epoch
+        s = self.data.samples
+        pose, wp = s.pose, self.waypoints
+        if self.augment is None:
+            self._pose, self._wp = pose, wp
+            return
+        g = np.random.default_rng([self.seed, epoch, 11])
+        n = len(s)
+        shift = g.uniform(-self.augment.shift, self.augment.shift, n)  # [m] to the viewer's left
+        turn = np.radians(g.uniform(-self.augment.rotation, self.augment.rotation, n))
+        yaw = pose[:, 2]
+        self._pose = np.c_[
+            pose[:, 0] - shift * np.sin(yaw), pose[:, 1] + shift * np.cos(yaw), wrap_angle(yaw + turn)
+        ]
+        # labels in the moved frame: w' = R(-turn) (w - (0, shift))
+        c, sn = np.cos(turn)[:, None], np.sin(turn)[:, None]
+        x, y = wp[..., 0], wp[..., 1] - shift[:, None]
+        self._wp = np.stack([c * x + sn * y, -sn * x + c * y], -1).astype(np.float32)
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -105,21 +128,13 @@ class BevDataset(Dataset):
     def viewpoint(self, row: int) -> tuple[np.ndarray, np.ndarray]:
         """The (augmented) viewer pose ``(3,)`` and waypoints ``(K, 2)`` of sample ``row`` this
         epoch."""
-        pose, wp = self.data.samples.pose[row], self.waypoints[row]
-        if self.augment is None:
-            return pose, wp
-        g = np.random.default_rng([self.seed, self.epoch, row])
-        shift = g.uniform(-self.augment.shift, self.augment.shift)
-        turn = np.radians(g.uniform(-self.augment.rotation, self.augment.rotation))
-        delta = np.array([0.0, shift, turn])  # in the viewer's frame: sideways, then rotated
-        return compose(pose, delta), world_to_local(wp, delta).astype(np.float32)
+        return self._pose[row], self._wp[row]
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         row = int(self.rows[i])
         s = self.data.samples
         pose, wp = self.viewpoint(row)
-        planes = self.render(row, pose)
-        x = torch.from_numpy(planes.astype(np.float32))
+        x = torch.from_numpy(self.renderer.render(pose, self.scene(row), self._out).astype(np.float32))
         return {
             "bev": x[:NUM_CHANNELS],
             "visibility": x[NUM_CHANNELS:NUM_PLANES],
@@ -129,3 +144,43 @@ class BevDataset(Dataset):
             "source": torch.tensor(int(s.source[row])),
             "index": torch.tensor(row),
         }
+
+    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
+        """A whole batch at once (the DataLoader's batched fetch; pair it with
+        :func:`keep_batch` as ``collate_fn``): the same keys as an item, with a leading batch
+        dimension. Rendering into one buffer and converting once is what makes this fast."""
+        rows = self.rows[np.asarray(indices, dtype=np.int64)]
+        size = self.renderer.config.size
+        planes = np.empty((len(rows), NUM_PLANES, size, size), np.uint8)
+        for k, row in enumerate(rows.tolist()):
+            self.renderer.render(self._pose[row], self.scene(row), planes[k])
+        x = torch.from_numpy(planes).float()
+        s = self.data.samples
+        return {
+            "bev": x[:, :NUM_CHANNELS],
+            "visibility": x[:, NUM_CHANNELS:NUM_PLANES],
+            "speed": torch.from_numpy(s.speed[rows].astype(np.float32)),
+            "command": torch.from_numpy(s.command[rows].astype(np.int64)),
+            "waypoints": torch.from_numpy(np.ascontiguousarray(self._wp[rows], dtype=np.float32)),
+            "source": torch.from_numpy(s.source[rows].astype(np.int64)),
+            "index": torch.from_numpy(rows.copy()),
+        }
+
+    def loader(
+        self, batch_size: int = 64, shuffle: bool = True, seed: int = 0, workers: int = 0
+    ) -> DataLoader:
+        """A DataLoader that fetches whole batches through :meth:`__getitems__`."""
+        g = torch.Generator().manual_seed(seed)
+        return DataLoader(
+            self,
+            batch_size=batch_size,
+            shuffle=shuffle,
+            generator=g,
+            num_workers=workers,
+            collate_fn=keep_batch,
+        )
+
+
+def keep_batch(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """``collate_fn`` for batches that :meth:`BevDataset.__getitems__` already assembled."""
+    return batch
