@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -181,6 +182,6 @@ class BevDataset(Dataset):
         )
 
 
-def keep_batch(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+def keep_batch(batch: Any) -> Any:
     """``collate_fn`` for batches that :meth:`BevDataset.__getitems__` already assembled."""
     return batch
