@@ -210,12 +210,10 @@ def figure(
         from lbw.figures_bev import bev_figure
 
         try:
-            load = bev_figure(town, seed=seed, seconds=seconds)
-        except TownFileError as exc:
+            img = bev_figure(town, seed=seed, seconds=seconds)
+        except ValueError as exc:  # TownFileError included
             _fail(str(exc))
-        except ValueError as exc:
-            _fail(str(exc))
-        err.print(f"wrote {save_png(load, out)}")
+        err.print(f"wrote {save_png(img, out)}")
         return
     from lbw.figures import ROUTE_COLORS, draw_agents, draw_lights, draw_route, draw_town, save_png
     from lbw.sim.world import DT, Traffic, World, WorldConfig

@@ -10,13 +10,10 @@ import numpy as np
 
 from lbw.bev.render import VISIBILITY, BevRenderer, Channel
 from lbw.data.drive import DriveConfig, drive
-from lbw.data.samples import EGO, LBW, SampleConfig, Samples, ego_samples, lbw_samples, sample_scene
+from lbw.data.samples import EGO, LBW, PerceivedScenes, SampleConfig, Samples, extract_samples
 from lbw.figures import draw_agents, draw_lights, draw_town
 from lbw.geometry import box_corners, local_to_pixel, local_to_world, world_to_local
-from lbw.perception.lidar import HitKind
-from lbw.sim.pedestrians import PedestrianConfig
 from lbw.sim.town import load_town
-from lbw.sim.vehicles import VehicleParams
 
 PANEL = 384  # [px]
 BEV_COLORS = {  # BGR, drawn in this order
@@ -71,15 +68,12 @@ def bev_figure(town_name: str = "Town01", seed: int = 0, seconds: float = 40.0) 
     cfg = DriveConfig(town=town_name, minutes=seconds / 60.0, seed=seed)
     log, truth = drive(cfg)
     town = load_town(town_name)
-    scfg = SampleConfig()
-    ego = ego_samples(log, truth, scfg)
-    watched, _ = lbw_samples(log, truth, town, scfg)
-    if watched is None:
-        raise ValueError("no watched vehicle in this drive; try another seed or more seconds")
-    samples = Samples.concat([ego, watched])
+    samples, _ = extract_samples(log, truth, town, SampleConfig())
     e, j = _pick(samples, log)
     t = int(samples.frame[e])
-    vp, ped_r = VehicleParams(), PedestrianConfig().radius
+    scenes = PerceivedScenes(log)
+    now = scenes.scene(t)
+    vp = scenes.vehicle
     renderer = BevRenderer(town)
     scale = PANEL // renderer.config.size
     # (a) and (b): north-up crops of the town around the ego
@@ -100,24 +94,22 @@ def bev_figure(town_name: str = "Town01", seed: int = 0, seconds: float = 40.0) 
 
     a = crop(ref)
     rays = (full * 0.6).astype(np.uint8)
-    ends = log.visibility_polygon(t)
+    ends = now.visibility
+    assert ends is not None
     o = tuple(int(v) for v in cv.px(log.ego_pose[t, :2]))
     for p in cv.px(ends)[::2]:
         cv2.line(rays, o, (int(p[0]), int(p[1])), (90, 200, 250), 1, cv2.LINE_AA, shift=2)
     hit = log.lidar_ranges[t] < cfg.lidar.max_range - 1e-3
     for p in cv.px(ends[hit]):
         cv2.circle(rays, (int(p[0]), int(p[1])), 2 * 4, (255, 255, 255), -1, cv2.LINE_AA, shift=2)
-    lo, hi = int(log.det_offset[t]), int(log.det_offset[t + 1])
-    veh = np.arange(lo, hi)[log.det_kind[lo:hi] == HitKind.VEHICLE]
-    for c in box_corners(np.c_[log.det_xy[veh], log.det_yaw[veh]], vp.length, vp.width):
+    for c in now.boxes:
         cv2.polylines(rays, [cv.px(c)], True, (60, 230, 60), 2, cv2.LINE_AA, shift=2)
     draw_agents(rays, cv, log.ego_pose[t : t + 1], vp.length, vp.width, ego=0)
     b = crop(rays)
     # (c) the ego's BEV, (d) the watched car's estimated BEV
-    c = bev_image(renderer.render(samples.pose[e], sample_scene(log, vp, t, -1, False, ped_r)), scale)
+    c = bev_image(renderer.render(samples.pose[e], scenes.sample(samples, e)), scale)
     _waypoints(c, samples.waypoints[e], renderer, scale, (40, 40, 230))
-    d_scene = sample_scene(log, vp, t, int(samples.exclude[j]), True, ped_r)
-    d = bev_image(renderer.render(samples.pose[j], d_scene), scale)
+    d = bev_image(renderer.render(samples.pose[j], scenes.sample(samples, j)), scale)
     ego_in_j = world_to_local(local_to_world(samples.waypoints[e], samples.pose[e]), samples.pose[j])
     _waypoints(d, ego_in_j, renderer, scale, (40, 40, 230))
     _waypoints(d, samples.waypoints[j], renderer, scale, (200, 60, 200))

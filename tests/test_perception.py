@@ -10,6 +10,7 @@ from lbw.bev.render import VISIBILITY, BevRenderer, Scene
 from lbw.geometry import local_to_pixel, world_to_local
 from lbw.perception.detection import DetectionConfig, detect, line_of_sight, perceive_lights
 from lbw.perception.lidar import HitKind, LidarConfig, scan
+from lbw.sim.town import TownGrid
 
 
 def test_car_behind_a_building_is_neither_visible_nor_detected() -> None:
@@ -55,10 +56,12 @@ def test_visible_cars_are_detected_with_the_configured_noise() -> None:
 def test_lights_need_range_and_line_of_sight() -> None:
     building = np.zeros((40, 40), bool)
     building[10:30, 18:22] = True  # a wall at x in [4.5, 5.5) m with 0.25 m cells
-    origin = np.zeros(2)
+    grid = TownGrid(
+        np.zeros(2), 0.25, np.zeros_like(building), np.zeros(building.shape, np.float32), building
+    )
     a = np.array([1.0, 5.0])
     targets = np.array([[9.0, 5.0], [3.0, 1.0], [9.0, 9.5]])
-    assert line_of_sight(building, 0.25, origin, a, targets, 0.1).tolist() == [False, True, False]
+    assert line_of_sight(grid, a, targets, 0.1).tolist() == [False, True, False]
     w = _ray_world()
     seen = perceive_lights(w, 0)
     assert seen.shape == (len(w.town.light_groups),)

@@ -63,12 +63,6 @@ class BevConfig:
         """(column, row) of the viewer in corner coordinates of the grid."""
         return self.size / 2.0, self.size - self.behind / self.resolution
 
-    @property
-    def reach(self) -> float:
-        """[m] radius around the viewer beyond which nothing can be in the grid."""
-        far = max(self.size * self.resolution - self.behind, self.behind)
-        return float(np.hypot(far, self.size * self.resolution / 2.0)) + 1.0
-
 
 @dataclass(frozen=True)
 class Scene:
@@ -88,20 +82,24 @@ class MapRaster:
     bits: np.ndarray  # (H, W) uint8, row r spans y in origin_y + [r, r + 1) * resolution
     origin: np.ndarray  # (2,) world xy of cell (0, 0)'s corner [m]
     resolution: float  # [m / cell]
-    light_shapes: list[
-        list[np.ndarray]
-    ]  # per light group: polygons (P, 2) over its connectors' first metres [m]
+    # per light group: polygons (P, 2) over its connectors' first metres [m]
+    light_shapes: list[list[np.ndarray]]
 
 
-def _draw_polys(img: np.ndarray, polys: list[np.ndarray], value: int) -> None:
-    if polys:
-        cv2.fillPoly(
-            img,
-            [np.round(p * (1 << SUBPIXEL_BITS)).astype(np.int32) for p in polys],
-            value,
-            cv2.LINE_8,
-            SUBPIXEL_BITS,
-        )
+def raster_pixels(xy: np.ndarray, origin: np.ndarray, resolution: float) -> np.ndarray:
+    """World points ``(..., 2)`` to fixed-point OpenCV pixels of a world raster whose cell (r, c)
+    spans ``x in origin_x + [c, c + 1) * res`` (rows grow with y)."""
+    centre = (np.asarray(xy) - origin) / resolution - 0.5
+    return np.round(centre * (1 << SUBPIXEL_BITS)).astype(np.int32)
+
+
+def fill_polygons(
+    img: np.ndarray, polygons: list[np.ndarray], origin: np.ndarray, resolution: float, value: int
+) -> None:
+    """Fill world polygons ``(P, 2)`` into a world raster (one OpenCV call for the list)."""
+    if polygons:
+        pixels = [raster_pixels(p, origin, resolution) for p in polygons]
+        cv2.fillPoly(img, pixels, value, cv2.LINE_8, SUBPIXEL_BITS)
 
 
 _RASTERS: dict[tuple[str, str, float, float, float], MapRaster] = {}
@@ -120,15 +118,12 @@ def _make_map_raster(town: Town, resolution: float, light_length: float, light_w
     origin = np.array([x0, y0])
     h, w = int(np.ceil((y1 - y0) / resolution)), int(np.ceil((x1 - x0) / resolution))
 
-    def px(xy: np.ndarray) -> np.ndarray:
-        return (np.asarray(xy) - origin) / resolution - 0.5
-
     road = np.zeros((h, w), np.uint8)
-    _draw_polys(road, [px(p) for p in town.drivable], 1)
-    _draw_polys(road, [px(p) for p in town.drivable_holes], 0)
+    fill_polygons(road, town.drivable, origin, resolution, 1)
+    fill_polygons(road, town.drivable_holes, origin, resolution, 0)
     marking = np.zeros((h, w), np.uint8)
     for line, style in town.markings:
-        p = np.round(px(line) * (1 << SUBPIXEL_BITS)).astype(np.int32)
+        p = raster_pixels(line, origin, resolution)
         pieces = [p[k : k + 6] for k in range(0, len(p) - 1, 12)] if style == "dashed" else [p]
         cv2.polylines(marking, pieces, False, 1, 1, cv2.LINE_8, SUBPIXEL_BITS)
     shapes = []

@@ -20,17 +20,14 @@ from lbw.data.drive import DriveConfig, drive
 from lbw.data.samples import (
     EGO,
     LBW,
+    PerceivedScenes,
     SampleConfig,
-    Samples,
     bev_iou,
-    ego_samples,
     estimation_metrics,
-    lbw_samples,
+    extract_samples,
 )
 from lbw.data.store import VERSION, DatasetError, read_meta, write_dataset
-from lbw.sim.pedestrians import PedestrianConfig
 from lbw.sim.town import load_town
-from lbw.sim.vehicles import VehicleParams
 
 Progress = Callable[[float, str], None]
 
@@ -80,20 +77,15 @@ def collect(config: CollectConfig, *, on_progress: Progress | None = None) -> Co
             pass  # an unreadable old folder is replaced below
     report = on_progress or (lambda f, m: None)
     t0 = time.perf_counter()
-    load_town(config.drive.town)  # town errors surface before any work
+    town = load_town(config.drive.town)  # town errors surface before any work
     log, truth = drive(config.drive, lambda f, m: report(0.9 * f, m))
     t1 = time.perf_counter()
     report(0.9, "extracting samples")
-    town = load_town(config.drive.town)
-    ego = ego_samples(log, truth, config.samples)
-    watched, drops = lbw_samples(log, truth, town, config.samples)
-    samples = Samples.concat([ego] + ([watched] if watched is not None else []))
+    samples, drops = extract_samples(log, truth, town, config.samples)
     t2 = time.perf_counter()
     report(0.95, "measuring estimates")
     estimation = estimation_metrics(samples)
-    estimation |= bev_iou(
-        samples, log, truth, BevRenderer(town, config.bev), VehicleParams(), PedestrianConfig().radius
-    )
+    estimation |= bev_iou(samples, PerceivedScenes(log), truth, BevRenderer(town, config.bev))
     t3 = time.perf_counter()
     n_ego, n_lbw = int((samples.source == EGO).sum()), int((samples.source == LBW).sum())
     meta: dict[str, Any] = {

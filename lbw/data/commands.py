@@ -9,9 +9,9 @@ corners carry no command) and how much it turned in between.
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
+from lbw.bev.render import fill_polygons
 from lbw.geometry import offset_polyline
 from lbw.sim.planner import COMMAND_LEAD, movement_for_turn
 from lbw.sim.town import JunctionKind, LaneKind, Movement, Town
@@ -19,15 +19,11 @@ from lbw.sim.town import JunctionKind, LaneKind, Movement, Town
 
 class JunctionMap:
     """Raster of the town's command-bearing junction areas (the strips of their connector and
-    ring lanes, one lane wide)."""
+    ring lanes, one lane wide), on the town's look-up grid."""
 
-    def __init__(self, town: Town, resolution: float = 0.25):
-        x0, y0, x1, y1 = town.bounds
-        self.origin = np.array([x0, y0])
-        self.resolution = resolution
-        h, w = int(np.ceil((y1 - y0) / resolution)), int(np.ceil((x1 - x0) / resolution))
-        self.mask = np.zeros((h, w), np.uint8)
-        polys = []
+    def __init__(self, town: Town):
+        self.grid = grid = town.grid
+        self.mask = np.zeros(grid.drivable.shape, np.uint8)
         for lane in town.lanes:
             if lane.kind == LaneKind.ROAD or lane.junction is None:
                 continue
@@ -37,19 +33,13 @@ class JunctionMap:
             strip = np.concatenate(
                 [offset_polyline(lane.points, half), offset_polyline(lane.points, -half)[::-1]]
             )
-            polys.append(np.round(((strip - self.origin) / resolution - 0.5) * 4).astype(np.int32))
-        if polys:
-            for p in polys:  # one by one: strips overlap, and fillPoly of a list uses even-odd
-                cv2.fillPoly(self.mask, [p], 1, cv2.LINE_8, 2)
+            # one by one: the strips overlap, and one call over a list would leave overlaps empty
+            fill_polygons(self.mask, [strip], grid.origin, grid.resolution, 1)
 
     def inside(self, xy: np.ndarray) -> np.ndarray:
         """``(...)`` bool: the points ``(..., 2)`` lie in a junction area."""
-        ij = np.floor((np.asarray(xy) - self.origin) / self.resolution).astype(np.int64)
-        h, w = self.mask.shape
-        ok = (ij[..., 0] >= 0) & (ij[..., 0] < w) & (ij[..., 1] >= 0) & (ij[..., 1] < h)
-        out = np.zeros(ij.shape[:-1], bool)
-        out[ok] = self.mask[ij[..., 1][ok], ij[..., 0][ok]] > 0
-        return out
+        rows, cols = self.grid.cells(xy)
+        return self.mask[rows, cols] > 0
 
 
 def infer_command(

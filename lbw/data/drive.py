@@ -62,11 +62,13 @@ class DriveLog:
         """``(D,)`` the frame of every detection."""
         return np.repeat(np.arange(self.frames), np.diff(self.det_offset))
 
-    def visibility_polygon(self, t: int) -> np.ndarray:
-        """``(R, 2)`` the ego's visibility polygon at frame ``t`` (world) [m]."""
-        r = self.lidar_ranges[t].astype(np.float64)
-        yaw = self.ego_pose[t, 2] + np.arange(len(r)) * (2 * np.pi / len(r))
-        return self.ego_pose[t, :2] + r[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
+    def visibility_polygons(self, frames: int | np.ndarray | slice = slice(None)) -> np.ndarray:
+        """``(..., R, 2)`` the ego's visibility polygons at ``frames`` (a frame gives ``(R, 2)``),
+        world [m]: the LiDAR's ray end points in ray order."""
+        pose = self.ego_pose[frames]
+        r = self.lidar_ranges[frames].astype(np.float64)
+        yaw = pose[..., 2:3] + np.arange(r.shape[-1]) * (2 * np.pi / r.shape[-1])
+        return pose[..., None, :2] + r[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
 
 
 @dataclass(frozen=True)
@@ -108,7 +110,6 @@ def drive(
     jumped = np.zeros((n_frames, n), bool)
     ped_xy = np.zeros((n_frames, world.peds.count, 2), np.float32)
     true_lights = np.zeros((n_frames, g), np.int8)
-    rows = np.arange(n)
     prev = world.pose[:, :2].copy()
     seg = 0
     for t in range(n_frames):
@@ -128,8 +129,7 @@ def drive(
         det_offset[t + 1] = det_offset[t] + len(det)
         ego_pose[t] = world.pose[0]
         ego_speed[t] = world.speed[0]
-        k = np.minimum(np.floor(world.routes.progress).astype(np.int64), world.routes.size - 1)
-        cmd = world.routes.command[rows, k]
+        cmd = world.route_commands()
         ego_command[t] = cmd[0]
         segment[t] = seg
         ranges[t] = lidar.ranges

@@ -9,8 +9,8 @@ far enough, whose track has a long gap, or whose command the track does not show
 the reason counted.
 
 The BEV itself is not stored: a sample names its frame, viewer pose, which detection is the
-viewer itself (not drawn) and whether the ego's box is drawn (LbW samples: the watched car sees
-the ego). :func:`sample_scene` turns that into a :class:`lbw.bev.render.Scene`.
+viewer itself (not drawn), and LbW samples draw the ego's box (the watched car sees the ego).
+:class:`PerceivedScenes` turns that into a :class:`lbw.bev.render.Scene`.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from lbw.data.drive import DriveLog, DriveTruth
 from lbw.data.tracks import TrackHistory, track_histories
 from lbw.geometry import box_corners, world_to_local, wrap_angle
 from lbw.perception.lidar import HitKind
+from lbw.sim.pedestrians import PedestrianConfig
 from lbw.sim.town import Town
 from lbw.sim.vehicles import VehicleParams
 
@@ -73,32 +74,43 @@ class Samples:
         return Samples(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(Samples)))
 
 
-def sample_scene(
-    log: DriveLog, vehicle: VehicleParams, frame: int, exclude: int, draw_ego: bool, pedestrian_radius: float
-) -> Scene:
-    """What the ego perceived at ``frame``: its detections (minus row ``exclude``), its own box
-    when ``draw_ego``, the lights it saw and its visibility polygon."""
-    lo, hi = int(log.det_offset[frame]), int(log.det_offset[frame + 1])
-    rows = np.arange(lo, hi)
-    rows = rows[rows != exclude]
-    kind = log.det_kind[rows]
-    veh = rows[kind == HitKind.VEHICLE]
-    poses = np.concatenate(
-        [
-            np.c_[log.det_xy[veh], log.det_yaw[veh]],
-            log.ego_pose[frame : frame + 1] if draw_ego else np.zeros((0, 3)),
-        ]
-    )
-    return Scene(
-        box_corners(poses, vehicle.length, vehicle.width),
-        log.det_xy[rows[kind == HitKind.PEDESTRIAN]].astype(np.float64),
-        pedestrian_radius,
-        log.lights[frame],
-        log.visibility_polygon(frame),
-    )
+class PerceivedScenes:
+    """What the ego perceived at each frame of a drive, as :class:`Scene` s: its detections, the
+    lights it saw and its visibility polygon. Box corners and polygons are computed once for the
+    whole drive (rendering BEVs while training is the hot path)."""
+
+    def __init__(
+        self, log: DriveLog, vehicle: VehicleParams | None = None, pedestrian_radius: float | None = None
+    ):
+        self.log = log
+        self.vehicle = vp = vehicle or VehicleParams()
+        self.pedestrian_radius = PedestrianConfig().radius if pedestrian_radius is None else pedestrian_radius
+        self._is_vehicle = log.det_kind == HitKind.VEHICLE
+        self._corners = box_corners(np.c_[log.det_xy, log.det_yaw], vp.length, vp.width)  # (D, 4, 2)
+        self._ego_corners = box_corners(log.ego_pose, vp.length, vp.width)  # (T, 4, 2)
+        self._visibility = log.visibility_polygons()  # (T, R, 2)
+
+    def scene(self, frame: int, exclude: int = -1, draw_ego: bool = False) -> Scene:
+        """The scene at ``frame`` without detection row ``exclude`` (the viewer itself), with the
+        ego's own box when ``draw_ego`` (a watched car sees the ego)."""
+        log = self.log
+        det = np.arange(int(log.det_offset[frame]), int(log.det_offset[frame + 1]))
+        det = det[det != exclude]
+        boxes = self._corners[det[self._is_vehicle[det]]]
+        if draw_ego:
+            boxes = np.concatenate([boxes, self._ego_corners[frame : frame + 1]])
+        peds = log.det_xy[det[~self._is_vehicle[det]]].astype(np.float64)
+        return Scene(boxes, peds, self.pedestrian_radius, log.lights[frame], self._visibility[frame])
+
+    def sample(self, samples: Samples, row: int) -> Scene:
+        """The scene of sample ``row``: the viewer's own detection left out, the ego's box drawn
+        for LbW samples."""
+        return self.scene(
+            int(samples.frame[row]), int(samples.exclude[row]), bool(samples.source[row] == LBW)
+        )
 
 
-def ego_samples(log: DriveLog, truth: DriveTruth, cfg: SampleConfig) -> Samples:
+def ego_samples(log: DriveLog, cfg: SampleConfig) -> Samples:
     h, k = cfg.horizon, np.arange(1, cfg.waypoints + 1) * cfg.waypoint_step
     t = np.arange(log.frames - h)
     t = t[log.segment[t + h] == log.segment[t]]
@@ -133,11 +145,10 @@ def _track_samples(
 ) -> Samples | None:
     h = cfg.horizon
     first, last = int(track.frames[0]), int(track.frames[-1])
-    span = np.arange(first, last + 1)  # every frame of the track
+    span = np.arange(first, last + 1)  # every frame of the track: the candidates
     xy, speed, yaw = track.smooth(span, cfg.smoothing_window)
-    candidates = np.arange(first, last + 1)
     keep, commands = [], []
-    for t in candidates:
+    for t in span:
         if t + h > last:
             drops["future_not_tracked"] += 1
             continue
@@ -192,17 +203,24 @@ def _track_samples(
     )
 
 
+def extract_samples(
+    log: DriveLog, truth: DriveTruth, town: Town, cfg: SampleConfig
+) -> tuple[Samples, Counter]:
+    """The ego samples of a drive followed by its LbW samples, and the dropped LbW candidates by
+    reason."""
+    ego = ego_samples(log, cfg)
+    watched, drops = lbw_samples(log, truth, town, cfg)
+    return Samples.concat([ego] + ([watched] if watched is not None else [])), drops
+
+
 def lbw_samples(
     log: DriveLog, truth: DriveTruth, town: Town, cfg: SampleConfig
 ) -> tuple[Samples | None, Counter]:
     """LbW samples of every watched vehicle, and the counts of dropped candidates by reason."""
     junctions = JunctionMap(town)
     drops: Counter = Counter()
-    rows = np.nonzero((log.det_kind == HitKind.VEHICLE) & (log.det_track >= 0))[0]
     parts = []
-    for track in track_histories(
-        log.det_frame(), log.det_track, log.det_xy, log.det_yaw, log.det_truth, rows
-    ):
+    for track in track_histories(log):
         if len(track.frames) < cfg.min_track_hits:
             drops["short_track"] += int(track.frames[-1] - track.frames[0] + 1)
             continue
@@ -238,18 +256,12 @@ def estimation_metrics(samples: Samples) -> dict[str, float]:
 
 
 def bev_iou(
-    samples: Samples,
-    log: DriveLog,
-    truth: DriveTruth,
-    renderer: BevRenderer,
-    vehicle: VehicleParams,
-    pedestrian_radius: float,
-    stride: int = 1,
+    samples: Samples, scenes: PerceivedScenes, truth: DriveTruth, renderer: BevRenderer
 ) -> dict[str, float]:
     """Vehicle-channel IoU of the estimated BEV of each watched vehicle (in its tracked frame)
     against its true BEV (every other vehicle, ego included, from its true pose), pooled over
     samples, inside and outside the part of the grid the ego perceived."""
-    idx = np.nonzero((samples.source == LBW) & samples.truth_valid)[0][::stride]
+    idx = np.nonzero((samples.source == LBW) & samples.truth_valid)[0]
     n = renderer.config.size
     est, true = np.zeros((n, n), np.uint8), np.zeros((n, n), np.uint8)
     vis = np.zeros((n, n), np.uint8)
@@ -257,7 +269,7 @@ def bev_iou(
     union = np.zeros(2)
     for s in idx:
         f, v = int(samples.frame[s]), int(samples.true_index[s])
-        scene = sample_scene(log, vehicle, f, int(samples.exclude[s]), True, pedestrian_radius)
+        scene = scenes.sample(samples, int(s))
         est.fill(0)
         vis.fill(0)
         true.fill(0)
@@ -266,8 +278,9 @@ def bev_iou(
         if scene.visibility is not None:
             renderer.render_visibility(a, scene.visibility, vis)
         others = np.delete(truth.pose[f].astype(np.float64), v, axis=0)
+        vp = scenes.vehicle
         renderer.render_boxes(
-            renderer.affine(samples.true_pose[s]), box_corners(others, vehicle.length, vehicle.width), true
+            renderer.affine(samples.true_pose[s]), box_corners(others, vp.length, vp.width), true
         )
         for k, region in enumerate((vis > 0, vis == 0)):
             e, g = est[region] > 0, true[region] > 0

@@ -19,14 +19,11 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from lbw.bev.render import NUM_CHANNELS, NUM_PLANES, BevConfig, BevRenderer, Scene
-from lbw.data.samples import EGO, LBW
+from lbw.bev.render import NUM_CHANNELS, NUM_PLANES, BevConfig, BevRenderer
+from lbw.data.samples import EGO, LBW, PerceivedScenes
 from lbw.data.store import StoredDataset
-from lbw.geometry import box_corners, wrap_angle
-from lbw.perception.lidar import HitKind
-from lbw.sim.pedestrians import PedestrianConfig
+from lbw.geometry import compose, world_to_local
 from lbw.sim.town import load_town
-from lbw.sim.vehicles import VehicleParams
 
 
 class Source(enum.StrEnum):
@@ -59,23 +56,11 @@ class BevDataset(Dataset):
         self.source = Source(source)
         self.augment = augment
         self.seed = seed
-        self.epoch = 0
-        log, s = data.log, data.samples
+        s = data.samples
         self.renderer = BevRenderer(load_town(data.meta["config"]["drive"]["town"]), bev)
-        size = self.renderer.config.size
-        self._out = np.zeros((NUM_PLANES, size, size), np.uint8)  # render buffer, reused
-        vp = VehicleParams()
-        self.pedestrian_radius = PedestrianConfig().radius
+        self.scenes = PerceivedScenes(data.log)
         want = {Source.EGO: [EGO], Source.LBW: [LBW], Source.BOTH: [EGO, LBW]}[self.source]
         self.rows = np.nonzero(np.isin(s.source, want))[0]
-        # everything a render needs, precomputed once per dataset
-        self._is_vehicle = log.det_kind == HitKind.VEHICLE
-        self._corners = box_corners(np.c_[log.det_xy, log.det_yaw], vp.length, vp.width)  # (D, 4, 2)
-        self._ego_corners = box_corners(log.ego_pose, vp.length, vp.width)  # (T, 4, 2)
-        r = log.lidar_ranges.shape[1]
-        yaw = log.ego_pose[:, 2:3] + np.arange(r) * (2 * np.pi / r)  # (T, R)
-        rng = log.lidar_ranges.astype(np.float64)
-        self._vis = log.ego_pose[:, None, :2] + rng[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
         self.waypoints = s.waypoints.copy()
         if wp_noise > 0:
             noise = (
@@ -97,34 +82,17 @@ class BevDataset(Dataset):
         n = len(s)
         shift = g.uniform(-self.augment.shift, self.augment.shift, n)  # [m] to the viewer's left
         turn = np.radians(g.uniform(-self.augment.rotation, self.augment.rotation, n))
-        yaw = pose[:, 2]
-        self._pose = np.c_[
-            pose[:, 0] - shift * np.sin(yaw), pose[:, 1] + shift * np.cos(yaw), wrap_angle(yaw + turn)
-        ]
-        # labels in the moved frame: w' = R(-turn) (w - (0, shift))
-        c, sn = np.cos(turn)[:, None], np.sin(turn)[:, None]
-        x, y = wp[..., 0], wp[..., 1] - shift[:, None]
-        self._wp = np.stack([c * x + sn * y, -sn * x + c * y], -1).astype(np.float32)
+        delta = np.stack([np.zeros(n), shift, turn], -1)  # the move, in each viewer's frame
+        self._pose = compose(pose, delta)
+        self._wp = world_to_local(wp, delta).astype(np.float32)  # labels in the moved frame
 
     def __len__(self) -> int:
         return len(self.rows)
 
-    def scene(self, row: int) -> Scene:
-        log, s = self.data.log, self.data.samples
-        f = int(s.frame[row])
-        lo, hi = int(log.det_offset[f]), int(log.det_offset[f + 1])
-        det = np.arange(lo, hi)
-        det = det[det != s.exclude[row]]
-        veh = det[self._is_vehicle[det]]
-        boxes = self._corners[veh]
-        if s.source[row] == LBW:  # the watched car sees the ego
-            boxes = np.concatenate([boxes, self._ego_corners[f : f + 1]])
-        peds = log.det_xy[det[~self._is_vehicle[det]]].astype(np.float64)
-        return Scene(boxes, peds, self.pedestrian_radius, log.lights[f], self._vis[f])
-
     def render(self, row: int, pose: np.ndarray | None = None) -> np.ndarray:
         """``(8, H, W)`` uint8 planes of sample ``row`` from its pose (or ``pose``)."""
-        return self.renderer.render(self.data.samples.pose[row] if pose is None else pose, self.scene(row))
+        pose = self.data.samples.pose[row] if pose is None else pose
+        return self.renderer.render(pose, self.scenes.sample(self.data.samples, row))
 
     def viewpoint(self, row: int) -> tuple[np.ndarray, np.ndarray]:
         """The (augmented) viewer pose ``(3,)`` and waypoints ``(K, 2)`` of sample ``row`` this
@@ -132,19 +100,7 @@ class BevDataset(Dataset):
         return self._pose[row], self._wp[row]
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        row = int(self.rows[i])
-        s = self.data.samples
-        pose, wp = self.viewpoint(row)
-        x = torch.from_numpy(self.renderer.render(pose, self.scene(row), self._out).astype(np.float32))
-        return {
-            "bev": x[:NUM_CHANNELS],
-            "visibility": x[NUM_CHANNELS:NUM_PLANES],
-            "speed": torch.tensor(float(s.speed[row])),
-            "command": torch.tensor(int(s.command[row])),
-            "waypoints": torch.from_numpy(np.ascontiguousarray(wp, dtype=np.float32)),
-            "source": torch.tensor(int(s.source[row])),
-            "index": torch.tensor(row),
-        }
+        return {key: value[0] for key, value in self.__getitems__([i]).items()}
 
     def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
         """A whole batch at once (the DataLoader's batched fetch; pair it with
@@ -154,7 +110,7 @@ class BevDataset(Dataset):
         size = self.renderer.config.size
         planes = np.empty((len(rows), NUM_PLANES, size, size), np.uint8)
         for k, row in enumerate(rows.tolist()):
-            self.renderer.render(self._pose[row], self.scene(row), planes[k])
+            self.renderer.render(self._pose[row], self.scenes.sample(self.data.samples, row), planes[k])
         x = torch.from_numpy(planes).float()
         s = self.data.samples
         return {

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lbw.data.drive import DriveLog
+from lbw.perception.lidar import HitKind
 from lbw.sim.world import DT
 
 
@@ -54,20 +56,13 @@ class TrackHistory:
         return pos, speed, heading
 
 
-def track_histories(
-    det_frame: np.ndarray,
-    det_track: np.ndarray,
-    det_xy: np.ndarray,
-    det_yaw: np.ndarray,
-    det_truth: np.ndarray,
-    rows: np.ndarray,
-) -> list[TrackHistory]:
-    """Group the detections ``rows`` (indices into the ``det_*`` arrays) by track id."""
-    rows = rows[det_track[rows] >= 0]
-    order = rows[np.lexsort((det_frame[rows], det_track[rows]))]
-    ids, starts = np.unique(det_track[order], return_index=True)
-    out = []
-    for k, tid in enumerate(ids):
-        sel = order[starts[k] : starts[k + 1] if k + 1 < len(starts) else len(order)]
-        out.append(TrackHistory(int(tid), det_frame[sel], det_xy[sel], det_yaw[sel], sel, det_truth[sel]))
-    return out
+def track_histories(log: DriveLog, kind: HitKind = HitKind.VEHICLE) -> list[TrackHistory]:
+    """The tracked detections of ``kind`` in a drive, grouped by track id."""
+    frame = log.det_frame()
+    rows = np.nonzero((log.det_kind == kind) & (log.det_track >= 0))[0]
+    order = rows[np.lexsort((frame[rows], log.det_track[rows]))]
+    ids, starts = np.unique(log.det_track[order], return_index=True)
+    return [
+        TrackHistory(int(tid), frame[sel], log.det_xy[sel], log.det_yaw[sel], sel, log.det_truth[sel])
+        for tid, sel in zip(ids, np.split(order, starts[1:]), strict=True)
+    ]

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lbw.perception.lidar import HitKind, LidarScan
+from lbw.sim.town import TownGrid
 from lbw.sim.world import World
 
 
@@ -79,41 +80,28 @@ def detect(
             rng.normal(0.0, cfg.heading_noise, len(idx)) if kind == HitKind.VEHICLE else np.zeros(len(idx))
         )
         keep = rng.random(len(idx)) >= cfg.dropout
-        yaw = true_yaw[idx] + noise_yaw if kind == HitKind.VEHICLE else np.zeros(len(idx))
-        parts.append(
-            Detections(
-                (true_xy[idx] + noise_xy)[keep],
-                np.asarray(yaw)[keep],
-                np.full(int(keep.sum()), int(kind), np.int64),
-                hits[keep],
-                idx[keep],
-            )
+        found = Detections(
+            true_xy[idx] + noise_xy,
+            true_yaw[idx] + noise_yaw,
+            np.full(len(idx), int(kind), np.int64),
+            hits,
+            idx,
         )
+        parts.append(found.select(keep))
     return Detections(
         *(np.concatenate([getattr(p, f) for p in parts]) for f in ("xy", "yaw", "kind", "hits", "truth"))
     )
 
 
-def line_of_sight(
-    building: np.ndarray,
-    resolution: float,
-    grid_origin: np.ndarray,
-    a: np.ndarray,
-    targets: np.ndarray,
-    step: float,
-) -> np.ndarray:
+def line_of_sight(grid: TownGrid, a: np.ndarray, targets: np.ndarray, step: float) -> np.ndarray:
     """``(T,)`` whether the segments from ``a`` ``(2,)`` to each target ``(T, 2)`` avoid every
-    building cell of the raster ``building`` ``(H, W)`` (cell (r, c) covers
-    ``x in [x0 + c * res, x0 + (c + 1) * res)``, same for y with r)."""
+    building cell of the town's raster, sampled every ``step`` metres or less."""
     d = targets - a
     length = np.linalg.norm(d, axis=1)
     n = int(np.ceil(length.max() / step)) + 1 if len(targets) else 1
     f = np.linspace(0.0, 1.0, n)
-    pts = a + f[None, :, None] * d[:, None, :]  # (T, n, 2)
-    ij = np.floor((pts - grid_origin) / resolution).astype(np.int64)
-    h, w = building.shape
-    rows, cols = np.clip(ij[..., 1], 0, h - 1), np.clip(ij[..., 0], 0, w - 1)
-    return ~building[rows, cols].any(axis=1)
+    rows, cols = grid.cells(a + f[None, :, None] * d[:, None, :])  # (T, n) each
+    return ~grid.building[rows, cols].any(axis=1)
 
 
 def perceive_lights(world: World, vehicle: int = 0, config: DetectionConfig | None = None) -> np.ndarray:
@@ -128,8 +116,7 @@ def perceive_lights(world: World, vehicle: int = 0, config: DetectionConfig | No
     origin = world.pose[vehicle, :2]
     near = np.linalg.norm(heads - origin, axis=1) <= cfg.light_range
     if near.any():
-        grid = town.grid
-        seen = line_of_sight(grid.building, grid.resolution, grid.origin, origin, heads[near], cfg.los_step)
+        seen = line_of_sight(town.grid, origin, heads[near], cfg.los_step)
         idx = np.nonzero(near)[0][seen]
         out[idx] = np.asarray(world.light_states)[idx]
     return out

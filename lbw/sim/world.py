@@ -467,10 +467,14 @@ class World:
         kind, index = self._shape_owner[shape]
         return {CT_VEHICLE: "vehicle", CT_PEDESTRIAN: "pedestrian", CT_STATIC: "static"}[kind], index
 
+    def route_commands(self) -> np.ndarray:
+        """``(N,)`` int8: each vehicle's route command at its position (DESIGN.md commands)."""
+        k = np.minimum(np.floor(self.routes.progress).astype(np.int64), self.routes.size - 1)
+        return self.routes.command[np.arange(self.n), k]
+
     def ego_command(self) -> int:
-        """The route command at the ego's position (DESIGN.md commands)."""
-        k = int(min(np.floor(self.routes.progress[0]), self.routes.size[0] - 1))
-        return int(self.routes.command[0, k])
+        """The route command at the ego's position."""
+        return int(self.route_commands()[0])
 
     def distance_to_goal(self) -> float:
         if self.ego_route is None:
