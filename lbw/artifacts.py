@@ -11,8 +11,11 @@ import enum
 import hashlib
 import json
 import os
+import subprocess
 from pathlib import Path
 from typing import Any
+
+import lbw
 
 
 def runs_dir() -> Path:
@@ -31,6 +34,23 @@ def _plain(value: Any) -> Any:
     if isinstance(value, float):
         return round(value, 12)
     return value
+
+
+def code_version() -> dict[str, Any]:
+    """The code that made an artifact: the package version and, in a git checkout, the commit
+    and whether the tree had uncommitted changes (``None`` outside git)."""
+    root = Path(lbw.__file__).resolve().parent.parent
+
+    def git(*args: str) -> str | None:
+        try:
+            done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"package": lbw.__version__, "commit": commit, "dirty": bool(status) if commit else None}
 
 
 def config_dict(config: Any) -> dict:

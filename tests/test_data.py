@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+import lbw
 from lbw.data.collect import CollectConfig, collect
 from lbw.data.drive import DriveConfig
 from lbw.data.samples import EGO, LBW
@@ -38,6 +39,7 @@ def test_collect_stores_samples_meta_and_is_reused(collected, monkeypatch) -> No
     assert c["frames"] == 150 and c["ego_samples"] == 150 - 25 and c["lbw_samples"] > 0
     assert set(meta["estimation"]) >= {"command_accuracy", "speed_mae", "waypoint_ade", "bev_iou_visible"}
     assert meta["data_bytes"] == (collected.path / DATA_FILE).stat().st_size
+    assert meta["code"]["package"] == lbw.__version__ and "commit" in meta["code"]
     again = collect(CFG)
     assert again.reused and again.meta == meta
     summary = again.summary()

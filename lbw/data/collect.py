@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from lbw.artifacts import config_dict, config_hash, runs_dir
+from lbw.artifacts import code_version, config_dict, config_hash, runs_dir
 from lbw.bev.render import BevConfig, BevRenderer
 from lbw.data.drive import DriveConfig, drive
 from lbw.data.samples import (
@@ -91,6 +91,7 @@ def collect(config: CollectConfig, *, on_progress: Progress | None = None) -> Co
     meta: dict[str, Any] = {
         "config": config_dict(config),
         "key": config.key(),
+        "code": code_version(),
         "counts": {
             "frames": log.frames,
             "segments": int(log.segment.max()) + 1,
