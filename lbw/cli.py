@@ -96,6 +96,25 @@ def sim_bench(
     )
 
 
+def _suite_specs(suite: str, town: str | None, episodes: int | None) -> tuple[str, list]:
+    """The town and the (first ``episodes``) episode specs of ``suite``, or a clear exit."""
+    from lbw.bench.suites import SuiteError, get_suite, suite_episodes
+    from lbw.sim.town import load_town
+
+    try:
+        s = get_suite(suite)
+        town_name = town or s.default_town
+        load_town(town_name)
+        specs = suite_episodes(s, town_name)
+    except (SuiteError, TownFileError) as exc:
+        _fail(str(exc))
+    if episodes is not None:
+        if episodes < 1:
+            _fail("--episodes must be >= 1")
+        specs = specs[:episodes]
+    return town_name, specs
+
+
 def _run_expert_episode(spec):  # top level: picklable for the process pool
     from lbw.bench.episode import run_episode
 
@@ -111,21 +130,7 @@ def expert(
     as_json: JsonOpt = False,
 ) -> None:
     """Run the expert autopilot as the ego over a suite's episodes."""
-    from lbw.bench.suites import SuiteError, get_suite, suite_episodes
-
-    try:
-        s = get_suite(suite)
-        town_name = town or s.default_town
-        from lbw.sim.town import load_town
-
-        load_town(town_name)
-        specs = suite_episodes(s, town_name)
-    except (SuiteError, TownFileError) as exc:
-        _fail(str(exc))
-    if episodes is not None:
-        if episodes < 1:
-            _fail("--episodes must be >= 1")
-        specs = specs[:episodes]
+    town_name, specs = _suite_specs(suite, town, episodes)
     start = time.perf_counter()
     results = []
     with _progress() as bar, ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
@@ -190,6 +195,164 @@ def collect_cmd(
             cfg, on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m)
         )
     _emit(result.summary(), as_json)
+
+
+def _dataset_arg(value: str):
+    """A dataset folder, or the key of one under runs/datasets/."""
+    from lbw.artifacts import runs_dir
+    from lbw.data.store import read_dataset
+
+    path = Path(value)
+    if not path.exists() and (runs_dir() / "datasets" / value).exists():
+        path = runs_dir() / "datasets" / value
+    return read_dataset(path)
+
+
+@app.command("train")
+def train_cmd(
+    variant: Annotated[str, typer.Option(help="ego | lbw | lbw-early | lbw-late")],
+    data: Annotated[str, typer.Option(help="Dataset folder (or its key under runs/datasets)")],
+    seed: Annotated[int, typer.Option(help="Initialisation, shuffling and augmentation seed")] = 0,
+    refurbish: Annotated[
+        float | None, typer.Option(help="Refurbish LbW labels with this beta (0..1)")
+    ] = None,
+    wp_noise: Annotated[float, typer.Option(help="Gaussian noise [m] on the LbW labels")] = 0.0,
+    epochs: Annotated[int | None, typer.Option(help="Epochs (default: from --samples)")] = None,
+    samples: Annotated[
+        int | None, typer.Option(help="Samples to draw in training when --epochs is not given")
+    ] = None,
+    watched_loss: Annotated[
+        str, typer.Option(help="inferred (LbW) | min-over-commands (LAV) for watched vehicles")
+    ] = "inferred",
+    speed_input: Annotated[
+        bool, typer.Option("--speed-input/--no-speed-input", help="Tile the ego speed into the net (LBC)")
+    ] = False,
+    keep_stopped: Annotated[
+        float | None, typer.Option(help="Fraction of standing-and-staying samples drawn per epoch")
+    ] = None,
+    val: Annotated[
+        str, typer.Option(help="Validation dataset; 'town02' collects the standard one; 'none'")
+    ] = "town02",
+    device: Annotated[str, typer.Option(help="auto (CUDA if present) | cpu | cuda")] = "auto",
+    as_json: JsonOpt = False,
+) -> None:
+    """Train a waypoint policy on a collection; the model lands in runs/models/<hash>/ (reused
+    when it exists). val_l1 is measured on the ego samples of a held-out Town02 collection."""
+    from lbw.data.collect import collect
+    from lbw.data.store import DatasetError
+    from lbw.train.bc import VALIDATION, TrainConfig, Variant, WatchedLoss, train
+
+    try:
+        kind = Variant(variant)
+    except ValueError:
+        _fail(f"unknown variant {variant!r}; choose ego, lbw, lbw-early or lbw-late")
+    try:
+        loss_kind = WatchedLoss(watched_loss)
+    except ValueError:
+        _fail(f"unknown --watched-loss {watched_loss!r}; choose inferred or min-over-commands")
+    if device not in ("auto", "cpu") and not device.startswith("cuda"):
+        _fail(f"unknown --device {device!r}; choose auto, cpu or cuda")
+    if samples is not None and samples < 1:
+        _fail("--samples must be >= 1")
+    try:
+        cfg = TrainConfig(
+            variant=kind,
+            seed=seed,
+            epochs=epochs,
+            refurbish=refurbish,
+            wp_noise=wp_noise,
+            watched_loss=loss_kind,
+            sample_budget=samples or TrainConfig.sample_budget,
+            speed_input=speed_input,
+            keep_stopped=TrainConfig.keep_stopped if keep_stopped is None else keep_stopped,
+        )
+    except ValueError as exc:
+        _fail(str(exc))
+    try:
+        dataset = _dataset_arg(data)
+    except DatasetError as exc:
+        _fail(str(exc))
+    with _progress() as bar:
+        val_set = None
+        if val == "town02":
+            task = bar.add_task("validation set (Town02)", total=1000)
+            path = collect(
+                VALIDATION, on_progress=lambda f, m: bar.update(task, completed=int(1000 * f))
+            ).path
+            val_set = _dataset_arg(str(path))
+        elif val != "none":
+            try:
+                val_set = _dataset_arg(val)
+            except DatasetError as exc:
+                _fail(str(exc))
+        task = bar.add_task(f"train {variant}", total=1000)
+        try:
+            result = train(
+                cfg,
+                dataset,
+                val=val_set,
+                device=device,
+                on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m),
+            )
+        except ValueError as exc:
+            _fail(str(exc))
+    _emit(result.summary(), as_json)
+
+
+@app.command("bench")
+def bench_cmd(
+    model: Annotated[str, typer.Option(help="A model folder or model.pt, or 'expert'")],
+    suite: Annotated[str, typer.Option(help="nc-empty | nc-regular | nc-dense | ob")],
+    seed: Annotated[int, typer.Option(help="Seed of the agent's perception noise")] = 0,
+    town: Annotated[str | None, typer.Option(help="Town (default: the suite's test town)")] = None,
+    episodes: Annotated[int | None, typer.Option(help="Run only the first N episodes")] = None,
+    batch: Annotated[int, typer.Option(help="Episodes stepped together (one model call)")] = 8,
+    threads: Annotated[
+        int | None, typer.Option(help="Torch threads (1 when other jobs share the cores)")
+    ] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Drive a suite's episodes with a trained model (or the expert) as the ego."""
+    from lbw.bench.episode import run_episodes
+    from lbw.bench.summary import summarize
+    from lbw.control.agent import LearnedAgent
+    from lbw.control.policy import ExpertPolicy, Policy
+    from lbw.model.checkpoint import CheckpointError
+
+    town_name, specs = _suite_specs(suite, town, episodes)
+    if batch < 1:
+        _fail("--batch must be >= 1")
+    if threads is not None:
+        if threads < 1:
+            _fail("--threads must be >= 1")
+        import torch
+
+        torch.set_num_threads(threads)
+    policy: Policy
+    try:
+        policy = ExpertPolicy() if model == "expert" else LearnedAgent(model)
+    except CheckpointError as exc:
+        _fail(str(exc))
+    start = time.perf_counter()
+    with _progress() as bar:
+        task = bar.add_task(f"bench {policy.name} {suite} {town_name}", total=len(specs))
+        results = run_episodes(specs, policy, batch=batch, seed=seed, on_result=lambda r: bar.advance(task))
+    summary = summarize(results)
+    _emit(
+        {
+            "suite": suite,
+            "model": model,
+            "seed": seed,
+            **summary,
+            "failures": [
+                {"episode": r.episode, "outcome": str(r.outcome), "reason": r.reason}
+                for r in results
+                if r.outcome != "success"
+            ],
+            "wall_s": round(time.perf_counter() - start, 1),
+        },
+        as_json,
+    )
 
 
 @app.command("figure")

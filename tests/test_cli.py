@@ -49,6 +49,18 @@ def test_expert_json_on_two_episodes() -> None:
     assert {"collisions", "timeouts", "red_lights"} <= set(out)
 
 
+def test_bench_json_contract() -> None:
+    result = runner.invoke(
+        app, ["bench", "--model", "expert", "--suite", "nc-empty", "--episodes", "1", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    out = _last_json(result.stdout)
+    for key in ("suite", "model", "seed", "episodes", "success_rate", "collision_rate", "timeout_rate"):
+        assert key in out
+    assert {"red_lights", "wall_s"} <= set(out)
+    assert out["episodes"] == 1 and out["success_rate"] == 1.0
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -58,6 +70,9 @@ def test_expert_json_on_two_episodes() -> None:
         (["expert", "--suite", "nc-empty", "--town", "Atlantis"], "unknown town 'Atlantis'"),
         (["expert", "--suite", "nc-empty", "--episodes", "0"], "--episodes must be >= 1"),
         (["figure", "sky", "--out", "x.png"], "unknown figure 'sky'"),
+        (["bench", "--model", "expert", "--suite", "nc-foggy"], "unknown suite 'nc-foggy'"),
+        (["bench", "--model", "/no/such/model", "--suite", "nc-empty"], "no model checkpoint"),
+        (["bench", "--model", "expert", "--suite", "nc-empty", "--batch", "0"], "--batch must be >= 1"),
     ],
 )
 def test_bad_input_is_named(args: list[str], message: str) -> None:

@@ -7,6 +7,12 @@ borders appear) and the waypoints are re-expressed in the moved frame. The draws
 made for all samples at once from (seed, epoch), so runs are reproducible with any number of
 loader workers; call :meth:`BevDataset.set_epoch` at each epoch.
 ``wp_noise`` adds fixed Gaussian noise [m] to the LbW labels (the refurbishment study).
+
+``keep_stopped`` < 1 thins out samples of a vehicle that stands and keeps standing (slower than
+``STOPPED_SPEED`` now and within ``STOPPED_TRAVEL`` of its place at the horizon): in dense traffic
+they are almost half of all samples, and a model trained on them learns that a car at rest stays
+at rest (behaviour cloning's inertia problem) and never drives off. A fresh subset is drawn each
+epoch, so over a run every sample is seen.
 """
 
 from __future__ import annotations
@@ -38,6 +44,15 @@ class AugmentConfig:
     rotation: float = 5.0  # [deg] largest rotation
 
 
+STOPPED_SPEED = 0.5  # [m/s]
+STOPPED_TRAVEL = 1.0  # [m] from the viewer to its last waypoint
+
+
+def stopped_samples(speed: np.ndarray, waypoints: np.ndarray) -> np.ndarray:
+    """``(S,)`` bool: standing now and still standing at the end of the horizon."""
+    return (speed < STOPPED_SPEED) & (np.linalg.norm(waypoints[:, -1], axis=-1) < STOPPED_TRAVEL)
+
+
 class BevDataset(Dataset):
     """Items are dicts: ``bev`` (7, H, W) float32, ``visibility`` (1, H, W) float32, ``speed`` ()
     float32 [m/s], ``command`` () int64, ``waypoints`` (K, 2) float32 [m], ``source`` () int64
@@ -51,6 +66,7 @@ class BevDataset(Dataset):
         wp_noise: float = 0.0,
         seed: int = 0,
         bev: BevConfig | None = None,
+        keep_stopped: float = 1.0,
     ):
         self.data = data
         self.source = Source(source)
@@ -60,7 +76,9 @@ class BevDataset(Dataset):
         self.renderer = BevRenderer(load_town(data.meta["config"]["drive"]["town"]), bev)
         self.scenes = PerceivedScenes(data.log)
         want = {Source.EGO: [EGO], Source.LBW: [LBW], Source.BOTH: [EGO, LBW]}[self.source]
-        self.rows = np.nonzero(np.isin(s.source, want))[0]
+        self.all_rows = np.nonzero(np.isin(s.source, want))[0]
+        self.rows = self.all_rows
+        self.keep_stopped = keep_stopped
         self.waypoints = s.waypoints.copy()
         if wp_noise > 0:
             noise = (
@@ -71,10 +89,16 @@ class BevDataset(Dataset):
 
     def set_epoch(self, epoch: int) -> None:
         """Draw this epoch's augmentation for every sample at once (one generator per (seed,
-        epoch), so the draws do not depend on loader workers or item order)."""
+        epoch), so the draws do not depend on loader workers or item order); thin out the
+        stopped samples when ``keep_stopped`` < 1."""
         self.epoch = epoch
         s = self.data.samples
         pose, wp = s.pose, self.waypoints
+        if self.keep_stopped < 1.0:
+            rows = self.all_rows
+            stopped = stopped_samples(s.speed[rows], wp[rows])
+            keep = np.random.default_rng([self.seed, epoch, 13]).random(len(rows)) < self.keep_stopped
+            self.rows = rows[~stopped | keep]
         if self.augment is None:
             self._pose, self._wp = pose, wp
             return
@@ -85,6 +109,12 @@ class BevDataset(Dataset):
         delta = np.stack([np.zeros(n), shift, turn], -1)  # the move, in each viewer's frame
         self._pose = compose(pose, delta)
         self._wp = world_to_local(wp, delta).astype(np.float32)  # labels in the moved frame
+
+    def relabel(self, rows: np.ndarray, waypoints: np.ndarray) -> None:
+        """Replace the labels ``(n, K, 2)`` [m] of stored sample ``rows`` (refurbishment), before
+        augmentation; this epoch's draws are kept."""
+        self.waypoints[rows] = waypoints
+        self.set_epoch(self.epoch)
 
     def __len__(self) -> int:
         return len(self.rows)

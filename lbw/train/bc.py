@@ -1,0 +1,360 @@
+"""Waypoint behaviour cloning and the LbW recipe: ``train(cfg, data, *, ...) -> TrainResult``.
+
+Variants (PROTOCOL.md Table 1): ``ego`` learns from the ego's samples only; ``lbw`` adds the
+watched vehicles' samples; ``lbw-early`` and ``lbw-late`` also see the visibility map (early or
+late fusion). The loss is L1 over the K waypoints of the commanded head. For watched vehicles
+``watched_loss = min-over-commands`` uses LAV's alternative instead: the smallest L1 over the four
+heads, ignoring the inferred command.
+
+Refurbishment (the paper's three steps), on with ``refurbish = beta``: (1) train the ego-only
+model on the same data with the same seed (reused when already trained); (2) relabel every LbW
+sample as ``beta * observed + (1 - beta) * ego_model(estimated state)``; (3) train the variant
+from scratch on the ego samples plus the relabelled LbW samples. ``wp_noise`` adds Gaussian noise
+[m] to the observed LbW labels first (the paper's Table 3).
+
+A model is a pure function of (config, dataset, validation dataset): it lives in
+``runs/models/<hash>/`` (``model.pt`` + ``meta.json``) and a finished one is reused.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import math
+import os
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from lbw.artifacts import code_version, config_dict, config_hash, runs_dir
+from lbw.bev.render import BevConfig
+from lbw.data.collect import CollectConfig
+from lbw.data.drive import DriveConfig
+from lbw.data.samples import EGO, LBW
+from lbw.data.store import StoredDataset
+from lbw.data.torch_dataset import AugmentConfig, BevDataset, Source
+from lbw.model.checkpoint import MODEL_FILE, load_checkpoint, save_checkpoint
+from lbw.model.waypoint_net import Fusion, ModelConfig, WaypointNet, parameter_count, select_command
+from lbw.sim.world import Traffic
+
+Progress = Callable[[float, str], None]
+MODEL_VERSION = 1  # bump when training code changes what a config produces
+# the held-out validation collection: ego samples of 5 minutes of Town02 in regular traffic
+VALIDATION = CollectConfig(drive=DriveConfig(town="Town02", minutes=5.0, seed=100, traffic=Traffic.REGULAR))
+
+
+class Variant(enum.StrEnum):
+    EGO = "ego"
+    LBW = "lbw"
+    LBW_EARLY = "lbw-early"
+    LBW_LATE = "lbw-late"
+
+    @property
+    def source(self) -> Source:
+        return Source.EGO if self == Variant.EGO else Source.BOTH
+
+    @property
+    def fusion(self) -> Fusion:
+        return {Variant.LBW_EARLY: Fusion.EARLY, Variant.LBW_LATE: Fusion.LATE}.get(self, Fusion.NONE)
+
+
+class WatchedLoss(enum.StrEnum):
+    INFERRED = "inferred"  # LbW: the head of the command inferred from the track
+    MIN_OVER_COMMANDS = "min-over-commands"  # LAV: the best of the four heads
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    variant: Variant = Variant.LBW
+    seed: int = 0
+    epochs: int | None = None  # None: as many as it takes to see ``sample_budget`` samples
+    sample_budget: int = 150_000  # samples drawn in training when ``epochs`` is None
+    batch_size: int = 64
+    lr: float = 1e-3  # Adam
+    lr_final: float = 0.1  # cosine decay to this fraction of ``lr``
+    refurbish: float | None = None  # beta; None = labels as observed
+    wp_noise: float = 0.0  # [m] Gaussian noise on the LbW labels
+    watched_loss: WatchedLoss = WatchedLoss.INFERRED
+    speed_input: bool = False  # ModelConfig.speed_input
+    keep_stopped: float = 0.2  # fraction of standing-and-staying samples drawn per epoch
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+    def __post_init__(self) -> None:
+        if self.refurbish is not None and not 0.0 <= self.refurbish <= 1.0:
+            raise ValueError(f"refurbish beta must be in [0, 1], got {self.refurbish}")
+        if self.refurbish is not None and self.variant == Variant.EGO:
+            raise ValueError("refurbishment relabels LbW samples; the ego variant has none")
+        if self.wp_noise < 0:
+            raise ValueError(f"wp_noise must be >= 0 m, got {self.wp_noise}")
+        if not 0.0 < self.keep_stopped <= 1.0:
+            raise ValueError(f"keep_stopped must be in (0, 1], got {self.keep_stopped}")
+        if self.epochs is not None and self.epochs < 1:
+            raise ValueError(f"epochs must be >= 1, got {self.epochs}")
+
+    def model_config(self, bev: BevConfig) -> ModelConfig:
+        return ModelConfig.for_bev(bev, fusion=self.variant.fusion, speed_input=self.speed_input)
+
+    def ego_stage(self) -> TrainConfig:
+        """Step 1 of refurbishment: the ego-only model on the same data and seed."""
+        return replace(
+            self, variant=Variant.EGO, refurbish=None, wp_noise=0.0, watched_loss=WatchedLoss.INFERRED
+        )
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    path: Path  # the model folder
+    meta: dict[str, Any]
+    reused: bool
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.path / MODEL_FILE
+
+    def summary(self) -> dict[str, Any]:
+        m = self.meta
+        return {
+            "model": str(self.checkpoint),
+            "variant": m["config"]["variant"],
+            "train_samples": m["train_samples"],
+            "epochs": m["epochs"],
+            "samples_per_s": m["samples_per_s"],
+            "wall_s": m["wall_s"],
+            "val_l1": m["val"]["l1"] if m["val"] else None,
+            "reused": self.reused,
+        }
+
+
+def resolve_device(device: str) -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def model_key(cfg: TrainConfig, data: StoredDataset, val: StoredDataset | None) -> str:
+    parts = {"train": config_dict(cfg), "data": data.meta["key"], "val": val.meta["key"] if val else None}
+    return config_hash(parts, salt=f"model-v{MODEL_VERSION}")
+
+
+def model_dir(key: str) -> Path:
+    return runs_dir() / "models" / key
+
+
+def dataset_bev(data: StoredDataset) -> BevConfig:
+    return BevConfig(**data.meta["config"]["bev"])
+
+
+def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
+    out = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+    for k in ("bev", "visibility"):
+        out[k] = out[k].contiguous(memory_format=torch.channels_last)
+    return out
+
+
+def waypoint_losses(pred: torch.Tensor, batch: dict[str, torch.Tensor], watched: WatchedLoss) -> torch.Tensor:
+    """``(B,)`` L1 [m] (mean over K waypoints and both coordinates) per sample. ``pred`` (B, 4, K, 2)."""
+    target = batch["waypoints"][:, None]  # (B, 1, K, 2)
+    per_head = (pred - target).abs().mean((-1, -2))  # (B, 4)
+    chosen = per_head.gather(1, batch["command"][:, None])[:, 0]
+    if watched == WatchedLoss.MIN_OVER_COMMANDS:
+        chosen = torch.where(batch["source"] == LBW, per_head.min(1).values, chosen)
+    return chosen
+
+
+@torch.no_grad()
+def predict(
+    model: WaypointNet, dataset: BevDataset, device: torch.device, batch_size: int = 256
+) -> np.ndarray:
+    """``(len(dataset), K, 2)`` the commanded head's waypoints for every item, in order."""
+    model.eval()
+    out = []
+    for batch in dataset.loader(batch_size, shuffle=False):
+        b = _to(batch, device)
+        out.append(select_command(model(b["bev"], b["visibility"], b["speed"]), b["command"]).cpu())
+    return torch.cat(out).numpy() if out else np.zeros((0, model.config.waypoints, 2), np.float32)
+
+
+def evaluate(model: WaypointNet, dataset: BevDataset, device: torch.device) -> dict[str, Any]:
+    """L1 [m] and ADE / FDE [m] of the commanded head against the dataset's labels, overall and
+    per command."""
+    pred = predict(model, dataset, device)
+    rows = dataset.rows
+    target = dataset.waypoints[rows]
+    command = dataset.data.samples.command[rows]
+    err = np.abs(pred - target).mean((1, 2))
+    dist = np.linalg.norm(pred - target, axis=-1)
+    per_command = {
+        str(c): round(float(err[command == c].mean()), 4) for c in range(4) if (command == c).any()
+    }
+    return {
+        "l1": round(float(err.mean()), 4),
+        "ade": round(float(dist.mean()), 4),
+        "fde": round(float(dist[:, -1].mean()), 4),
+        "samples": len(rows),
+        "l1_per_command": per_command,
+    }
+
+
+def refurbished_labels(
+    ego_model: WaypointNet, dataset: BevDataset, beta: float, device: torch.device
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step 2: (LbW rows, new labels ``(n, K, 2)``) = beta * observed + (1 - beta) * ego model's
+    prediction from each LbW sample's estimated state (unaugmented BEV, speed, inferred command)."""
+    lbw_rows = np.nonzero(dataset.data.samples.source == LBW)[0]
+    view = BevDataset(dataset.data, Source.LBW, augment=None, bev=dataset.renderer.config)
+    pred = predict(ego_model, view, device)
+    observed = dataset.waypoints[lbw_rows]
+    return lbw_rows, (beta * observed + (1.0 - beta) * pred).astype(np.float32)
+
+
+def train(
+    cfg: TrainConfig,
+    data: StoredDataset,
+    *,
+    val: StoredDataset | None = None,
+    device: str = "auto",
+    on_progress: Progress | None = None,
+) -> TrainResult:
+    """Train (or reuse) the model of ``cfg`` on ``data``; ``val``'s ego samples give ``val_l1``."""
+    key = model_key(cfg, data, val)
+    path = model_dir(key)
+    if (path / "meta.json").is_file() and (path / MODEL_FILE).is_file():
+        try:
+            return TrainResult(path, json.loads((path / "meta.json").read_text()), reused=True)
+        except json.JSONDecodeError:
+            pass  # an unreadable folder is replaced below
+    report = on_progress or (lambda f, m: None)
+    dev = resolve_device(device)
+    t0 = time.perf_counter()
+    bev = dataset_bev(data)
+    dataset = BevDataset(
+        data, cfg.variant.source, cfg.augment, cfg.wp_noise, cfg.seed, bev, keep_stopped=cfg.keep_stopped
+    )
+    if len(dataset) == 0:
+        raise ValueError(f"dataset {data.path} has no {cfg.variant.source} samples to train on")
+    refurbish_meta, progress = None, report
+    if cfg.refurbish is not None:
+        refurbish_meta = _refurbish(cfg, data, dataset, val, device, lambda f, m: report(0.3 * f, m))
+        progress = lambda f, m: report(0.32 + 0.68 * f, m)  # noqa: E731
+    val_set = BevDataset(val, Source.EGO, augment=None, bev=bev) if val is not None else None
+    torch.manual_seed(cfg.seed)
+    model = WaypointNet(cfg.model_config(bev)).to(dev)
+    model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    fit = _fit(model, dataset, cfg, dev, val_set, progress)
+    val_metrics = evaluate(model, val_set, dev) if val_set is not None else None
+    n_ego = int((dataset.data.samples.source[dataset.all_rows] == EGO).sum())
+    meta: dict[str, Any] = {
+        "config": config_dict(cfg),
+        "key": key,
+        "code": code_version(),
+        "dataset": {"key": data.meta["key"], "path": str(data.path), "config": data.meta["config"]},
+        "val_dataset": {"key": val.meta["key"], "path": str(val.path)} if val else None,
+        "model_config": config_dict(model.config),
+        "parameters": parameter_count(model),
+        "device": str(dev),
+        "train_samples": len(dataset.all_rows),
+        "train_samples_by_source": {"ego": n_ego, "lbw": len(dataset.all_rows) - n_ego},
+        "samples_per_epoch": len(dataset),
+        **fit,
+        "wall_s": round(time.perf_counter() - t0, 2),
+        "val": val_metrics,
+        "refurbish": refurbish_meta,
+    }
+    _write_model(path, model, bev, meta)
+    report(1.0, "done")
+    return TrainResult(path, meta, reused=False)
+
+
+def _refurbish(
+    cfg: TrainConfig,
+    data: StoredDataset,
+    dataset: BevDataset,
+    val: StoredDataset | None,
+    device: str,
+    report: Progress,
+) -> dict[str, Any]:
+    """Steps 1 and 2 of refurbishment: train (or reuse) the ego model, relabel ``dataset``'s
+    LbW samples with it."""
+    assert cfg.refurbish is not None
+    ego = train(
+        cfg.ego_stage(), data, val=val, device=device, on_progress=lambda f, m: report(f, f"ego model: {m}")
+    )
+    dev = resolve_device(device)
+    ego_model = load_checkpoint(ego.checkpoint).model.to(dev)
+    report(1.0, "refurbishing LbW labels")
+    rows, labels = refurbished_labels(ego_model, dataset, cfg.refurbish, dev)
+    change = np.linalg.norm(labels - dataset.waypoints[rows], axis=-1).mean() if len(rows) else 0.0
+    dataset.relabel(rows, labels)
+    return {"beta": cfg.refurbish, "ego_model": str(ego.path), "mean_label_change_m": round(float(change), 4)}
+
+
+def _fit(
+    model: WaypointNet,
+    dataset: BevDataset,
+    cfg: TrainConfig,
+    dev: torch.device,
+    val_set: BevDataset | None,
+    progress: Progress,
+) -> dict[str, Any]:
+    """The training loop: Adam with cosine decay over the planned steps, one loader pass per
+    epoch (augmentation and subsampling redrawn each). Returns the run's statistics."""
+    epochs = cfg.epochs or max(1, math.ceil(cfg.sample_budget / len(dataset)))
+    total_steps = epochs * math.ceil(len(dataset) / cfg.batch_size)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+
+    def cosine(step: int) -> float:  # factor on lr: 1 -> lr_final over the planned steps
+        done = min(step / total_steps, 1.0)
+        return cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * done))
+
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine)
+    history, curve = [], []  # per epoch; mean loss per 10 steps
+    step, seen, t_train = 0, 0, 0.0
+    for epoch in range(epochs):
+        dataset.set_epoch(epoch)
+        model.train()
+        te = time.perf_counter()
+        losses = []
+        for batch in dataset.loader(cfg.batch_size, shuffle=True, seed=cfg.seed * 1000 + epoch):
+            b = _to(batch, dev)
+            loss = waypoint_losses(model(b["bev"], b["visibility"], b["speed"]), b, cfg.watched_loss).mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            losses.append(loss.item())
+            step += 1
+            seen += len(b["speed"])
+            if step % 10 == 0:
+                curve.append(round(float(np.mean(losses[-10:])), 4))
+            if step % 20 == 0:
+                recent = float(np.mean(losses[-20:]))
+                progress(step / total_steps, f"epoch {epoch + 1}/{epochs} step {step} loss {recent:.3f}")
+        t_train += time.perf_counter() - te
+        row: dict[str, Any] = {"epoch": epoch + 1, "train_l1": round(float(np.mean(losses)), 4)}
+        if val_set is not None:
+            row["val_l1"] = evaluate(model, val_set, dev)["l1"]
+        history.append(row)
+    return {
+        "epochs": epochs,
+        "steps": step,
+        "samples_per_s": round(seen / max(t_train, 1e-9), 1),
+        "history": history,
+        "loss_curve": curve,
+    }
+
+
+def _write_model(path: Path, model: WaypointNet, bev: BevConfig, meta: dict[str, Any]) -> None:
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    save_checkpoint(tmp, model.cpu(), bev, {"key": meta["key"], "variant": meta["config"]["variant"]})
+    (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    if path.exists():
+        shutil.rmtree(path)
+    tmp.rename(path)

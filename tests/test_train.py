@@ -1,0 +1,148 @@
+"""Training: the loss falls, refurbishment's limits, caching, LAV's loss, the ``lbw train`` CLI."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from lbw.cli import app
+from lbw.data.collect import CollectConfig, collect
+from lbw.data.drive import DriveConfig
+from lbw.data.samples import LBW
+from lbw.data.store import read_dataset
+from lbw.data.torch_dataset import BevDataset, Source
+from lbw.model.checkpoint import load_checkpoint
+from lbw.model.waypoint_net import ModelConfig, WaypointNet
+from lbw.sim.world import Traffic
+from lbw.train.bc import (
+    TrainConfig,
+    Variant,
+    WatchedLoss,
+    dataset_bev,
+    predict,
+    refurbished_labels,
+    train,
+    waypoint_losses,
+)
+
+TINY = CollectConfig(drive=DriveConfig(town="Town01", minutes=0.25, seed=3, traffic=Traffic.DENSE))
+FAST = TrainConfig(variant=Variant.LBW, epochs=2, batch_size=16, lr=3e-3)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    runs = tmp_path_factory.mktemp("runs")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("LBW_RUNS_DIR", str(runs))
+    yield runs
+    mp.undo()
+
+
+@pytest.fixture(scope="module")
+def data(runs):
+    return read_dataset(collect(TINY).path)
+
+
+def test_loss_falls_within_a_few_dozen_steps(data) -> None:
+    result = train(FAST, data)
+    curve = result.meta["loss_curve"]
+    assert result.meta["steps"] >= 30 and len(curve) >= 3
+    assert curve[-1] < 0.7 * curve[0], curve
+    assert result.meta["train_samples"] == len(data.samples)
+    again = train(FAST, data)
+    assert again.reused and again.path == result.path
+    assert not train(replace(FAST, seed=1), data).reused
+    ckpt = load_checkpoint(result.checkpoint)
+    assert ckpt.config.fusion == "none" and ckpt.extra["variant"] == "lbw"
+
+
+def test_same_seed_same_model(data, runs, monkeypatch, tmp_path) -> None:
+    first = load_checkpoint(train(FAST, data).checkpoint).model.state_dict()
+    monkeypatch.setenv("LBW_RUNS_DIR", str(tmp_path))  # force a retrain elsewhere
+    second = load_checkpoint(train(FAST, data).checkpoint).model.state_dict()
+    assert all(torch.equal(first[k], second[k]) for k in first)
+
+
+def _ego_model(data) -> WaypointNet:
+    torch.manual_seed(0)
+    return WaypointNet(ModelConfig.for_bev(dataset_bev(data))).eval()
+
+
+def test_refurbishment_limits(data) -> None:
+    """beta = 1 keeps the observed labels, beta = 0 gives the ego model's predictions."""
+    ds = BevDataset(data, Source.BOTH, augment=None, wp_noise=0.3, seed=0, bev=dataset_bev(data))
+    model = _ego_model(data)
+    rows, keep = refurbished_labels(model, ds, 1.0, torch.device("cpu"))
+    assert np.array_equal(rows, np.nonzero(data.samples.source == LBW)[0])
+    assert np.allclose(keep, ds.waypoints[rows])
+    _, ego = refurbished_labels(model, ds, 0.0, torch.device("cpu"))
+    view = BevDataset(data, Source.LBW, augment=None, bev=dataset_bev(data))
+    assert np.allclose(ego, predict(model, view, torch.device("cpu")), atol=1e-6)
+    _, half = refurbished_labels(model, ds, 0.5, torch.device("cpu"))
+    assert np.allclose(half, 0.5 * keep + 0.5 * ego, atol=1e-6)
+    ds.relabel(rows, ego)
+    lbw_items = [i for i, r in enumerate(ds.rows) if data.samples.source[r] == LBW][:3]
+    for i in lbw_items:
+        assert torch.allclose(ds[i]["waypoints"], torch.from_numpy(ego[np.searchsorted(rows, ds.rows[i])]))
+
+
+def test_refurbished_training_reuses_the_ego_model(data) -> None:
+    cfg = replace(FAST, variant=Variant.LBW_LATE, refurbish=0.5, wp_noise=0.5, epochs=1)
+    result = train(cfg, data)
+    ego = train(cfg.ego_stage(), data)
+    assert ego.reused and result.meta["refurbish"]["ego_model"] == str(ego.path)
+    assert result.meta["refurbish"]["mean_label_change_m"] > 0
+    assert load_checkpoint(result.checkpoint).config.fusion == "late"
+
+
+def test_lav_loss_is_the_best_head_for_watched_vehicles() -> None:
+    pred = torch.zeros(2, 4, 5, 2)
+    pred[:, 2] = 1.0  # head 2 matches the labels exactly
+    batch = {
+        "waypoints": torch.ones(2, 5, 2),
+        "command": torch.tensor([0, 0]),
+        "source": torch.tensor([0, 1]),  # an ego sample, an LbW sample
+    }
+    inferred = waypoint_losses(pred, batch, WatchedLoss.INFERRED)
+    lav = waypoint_losses(pred, batch, WatchedLoss.MIN_OVER_COMMANDS)
+    assert torch.allclose(inferred, torch.tensor([1.0, 1.0]))
+    assert torch.allclose(lav, torch.tensor([1.0, 0.0]))  # the ego sample keeps its command
+
+
+def test_config_errors() -> None:
+    with pytest.raises(ValueError, match="beta"):
+        TrainConfig(refurbish=1.5)
+    with pytest.raises(ValueError, match="ego variant"):
+        TrainConfig(variant=Variant.EGO, refurbish=0.5)
+    with pytest.raises(ValueError, match="wp_noise"):
+        TrainConfig(wp_noise=-1)
+
+
+def test_cli_train_json_and_errors(data) -> None:
+    runner = CliRunner()
+    args = ["train", "--variant", "ego", "--data", str(data.path), "--epochs", "1", "--val", str(data.path)]
+    out = runner.invoke(app, [*args, "--seed", "4", "--json"])
+    assert out.exit_code == 0, out.output
+    summary = json.loads(out.stdout.strip().splitlines()[-1])
+    for key in ("model", "variant", "train_samples", "epochs", "samples_per_s", "wall_s", "val_l1"):
+        assert key in summary
+    assert summary["variant"] == "ego" and summary["epochs"] == 1 and summary["val_l1"] > 0
+    bad = runner.invoke(app, ["train", "--variant", "nope", "--data", str(data.path)])
+    assert bad.exit_code == 2 and "unknown variant" in bad.output
+    missing = runner.invoke(app, ["train", "--variant", "ego", "--data", "/no/such/dataset"])
+    assert missing.exit_code == 2 and "not a dataset folder" in missing.output
+    beta = runner.invoke(app, ["train", "--variant", "lbw", "--data", str(data.path), "--refurbish", "2"])
+    assert beta.exit_code == 2 and "beta" in beta.output
+
+
+def test_device_auto_picks_cuda_only_where_there_is_one() -> None:
+    from lbw.train.bc import resolve_device
+
+    want = "cuda" if torch.cuda.is_available() else "cpu"
+    assert resolve_device("auto").type == want
+    assert resolve_device("cpu").type == "cpu"
