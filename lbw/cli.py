@@ -3,13 +3,13 @@ object; progress goes to stderr."""
 
 from __future__ import annotations
 
+import enum
 import json
 import sys
 import time
-from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn, TypeVar
 
 import typer
 from rich.console import Console
@@ -24,13 +24,23 @@ app = typer.Typer(
 )
 err = Console(stderr=True)
 
+E = TypeVar("E", bound=enum.Enum)
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object as the last line.")]
 
 
-def _fail(message: str) -> None:
+def _fail(message: str) -> NoReturn:
     err.print("[red]error:[/red] ", end="")
     err.print(message, markup=False, highlight=False, soft_wrap=True)
     raise typer.Exit(2)
+
+
+def _choice(kind: type[E], value: str, what: str) -> E:
+    """``value`` as a member of the string enum ``kind``, or exit naming the choices."""
+    try:
+        return kind(value)
+    except ValueError:
+        names = [str(m.value) for m in kind]
+        _fail(f"unknown {what} {value!r}; choose {', '.join(names[:-1])} or {names[-1]}")
 
 
 def _emit(result: dict, as_json: bool) -> None:
@@ -63,13 +73,11 @@ def sim_bench(
     """World steps per second with every background vehicle's expert running (one process)."""
     from lbw.sim.world import DT, Traffic, World, WorldConfig
 
+    traffic_v = _choice(Traffic, traffic, "traffic")
     try:
-        traffic_v = Traffic(traffic)
         world = World(WorldConfig(town=town, traffic=traffic_v, seed=seed))
     except TownFileError as exc:
         _fail(str(exc))
-    except ValueError:
-        _fail(f"unknown traffic {traffic!r}; choose empty, regular or dense")
     steps = max(int(round(seconds / DT)), 1)
     for _ in range(20):
         world.step()  # warm-up
@@ -118,7 +126,7 @@ def _suite_specs(suite: str, town: str | None, episodes: int | None) -> tuple[st
 def _run_expert_episode(spec):  # top level: picklable for the process pool
     from lbw.bench.episode import run_episode
 
-    return run_episode(spec).to_json()
+    return run_episode(spec)
 
 
 @app.command("expert")
@@ -130,6 +138,9 @@ def expert(
     as_json: JsonOpt = False,
 ) -> None:
     """Run the expert autopilot as the ego over a suite's episodes."""
+    from lbw.bench.episode import Outcome
+    from lbw.bench.summary import summarize
+
     town_name, specs = _suite_specs(suite, town, episodes)
     start = time.perf_counter()
     results = []
@@ -138,24 +149,20 @@ def expert(
         for r in pool.map(_run_expert_episode, specs):
             results.append(r)
             bar.advance(task)
-    n = len(results)
-    outcomes = Counter(r["outcome"] for r in results)
-    collisions: Counter[str] = Counter()
-    for r in results:
-        collisions.update(r["collisions"])
+    summary = summarize(results)
     _emit(
         {
             "suite": suite,
             "town": town_name,
-            "episodes": n,
-            "success_rate": round(outcomes["success"] / n, 4) if n else 0.0,
-            "collisions": dict(collisions),
-            "timeouts": outcomes["timeout"],
-            "red_lights": sum(r["red_lights"] for r in results),
+            "episodes": summary["episodes"],
+            "success_rate": summary["success_rate"],
+            "collisions": summary["collisions"],
+            "timeouts": sum(r.outcome == Outcome.TIMEOUT for r in results),
+            "red_lights": summary["red_lights"],
             "failures": [
-                {"route": r["route"], "seed": r["traffic_seed"], "reason": r["reason"]}
+                {"route": r.route, "seed": r.traffic_seed, "reason": r.reason}
                 for r in results
-                if r["outcome"] != "success"
+                if r.outcome != Outcome.SUCCESS
             ],
             "wall_s": round(time.perf_counter() - start, 1),
         },
@@ -180,10 +187,7 @@ def collect_cmd(
 
     if not minutes > 0:
         _fail(f"--minutes must be > 0, got {minutes}")
-    try:
-        traffic_kind = Traffic(traffic)
-    except ValueError:
-        _fail(f"unknown traffic {traffic!r}; choose empty, regular or dense")
+    traffic_kind = _choice(Traffic, traffic, "traffic")
     try:
         load_town(town)
     except TownFileError as exc:
@@ -242,14 +246,8 @@ def train_cmd(
     from lbw.data.store import DatasetError
     from lbw.train.bc import VALIDATION, TrainConfig, Variant, WatchedLoss, train
 
-    try:
-        kind = Variant(variant)
-    except ValueError:
-        _fail(f"unknown variant {variant!r}; choose ego, lbw, lbw-early or lbw-late")
-    try:
-        loss_kind = WatchedLoss(watched_loss)
-    except ValueError:
-        _fail(f"unknown --watched-loss {watched_loss!r}; choose inferred or min-over-commands")
+    kind = _choice(Variant, variant, "variant")
+    loss_kind = _choice(WatchedLoss, watched_loss, "--watched-loss")
     if device not in ("auto", "cpu") and not device.startswith("cuda"):
         _fail(f"unknown --device {device!r}; choose auto, cpu or cuda")
     if samples is not None and samples < 1:
@@ -381,12 +379,11 @@ def figure(
     from lbw.figures import ROUTE_COLORS, draw_agents, draw_lights, draw_route, draw_town, save_png
     from lbw.sim.world import DT, Traffic, World, WorldConfig
 
+    traffic_kind = _choice(Traffic, traffic, "traffic")
     try:
-        world = World(WorldConfig(town=town, traffic=Traffic(traffic), seed=seed))
+        world = World(WorldConfig(town=town, traffic=traffic_kind, seed=seed))
     except TownFileError as exc:
         _fail(str(exc))
-    except ValueError:
-        _fail(f"unknown traffic {traffic!r}; choose empty, regular or dense")
     for _ in range(int(seconds / DT)):
         world.step()
     img, cv = draw_town(world.town, px_per_m=3.0)

@@ -67,6 +67,7 @@ class BevDataset(Dataset):
         seed: int = 0,
         bev: BevConfig | None = None,
         keep_stopped: float = 1.0,
+        scenes: PerceivedScenes | None = None,
     ):
         self.data = data
         self.source = Source(source)
@@ -74,7 +75,7 @@ class BevDataset(Dataset):
         self.seed = seed
         s = data.samples
         self.renderer = BevRenderer(load_town(data.meta["config"]["drive"]["town"]), bev)
-        self.scenes = PerceivedScenes(data.log)
+        self.scenes = scenes or PerceivedScenes(data.log)  # share one when viewing the same data twice
         want = {Source.EGO: [EGO], Source.LBW: [LBW], Source.BOTH: [EGO, LBW]}[self.source]
         self.all_rows = np.nonzero(np.isin(s.source, want))[0]
         self.rows = self.all_rows

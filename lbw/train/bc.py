@@ -207,7 +207,9 @@ def refurbished_labels(
     """Step 2: (LbW rows, new labels ``(n, K, 2)``) = beta * observed + (1 - beta) * ego model's
     prediction from each LbW sample's estimated state (unaugmented BEV, speed, inferred command)."""
     lbw_rows = np.nonzero(dataset.data.samples.source == LBW)[0]
-    view = BevDataset(dataset.data, Source.LBW, augment=None, bev=dataset.renderer.config)
+    view = BevDataset(
+        dataset.data, Source.LBW, augment=None, bev=dataset.renderer.config, scenes=dataset.scenes
+    )
     pred = predict(ego_model, view, device)
     observed = dataset.waypoints[lbw_rows]
     return lbw_rows, (beta * observed + (1.0 - beta) * pred).astype(np.float32)
