@@ -135,3 +135,19 @@ def test_batched_fetch_equals_single_items(collected) -> None:
         item = ds[position[row]]
         for key in ("bev", "visibility", "waypoints", "command", "source"):
             assert torch.equal(batch[key][k], item[key]), key
+
+
+def test_relocated_drive_starts_segments_whose_tracks_never_share_an_id() -> None:
+    from lbw.data.drive import drive
+
+    log, truth = drive(DriveConfig(town="Town02", minutes=0.25, seed=1, relocate_every=5.0))
+    assert list(np.unique(log.segment)) == [0, 1, 2]
+    starts = np.flatnonzero(np.diff(log.segment)) + 1
+    assert list(starts) == [50, 100] and truth.jumped[starts, 0].all()
+    assert (np.linalg.norm(np.diff(log.ego_pose[:, :2], axis=0), axis=1)[starts - 1] > 3.0).all()
+    seg = log.segment[log.det_frame()]
+    tracked = log.det_track >= 0
+    for k in (0, 1, 2):
+        mine = set(log.det_track[tracked & (seg == k)])
+        others = set(log.det_track[tracked & (seg != k)])
+        assert mine and not mine & others

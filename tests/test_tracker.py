@@ -148,7 +148,7 @@ def test_empty_frames() -> None:
     assert list(tracks.gap) == [1, 1] and list(tracks.detection) == [-1, -1]
     tracker.reset()
     assert len(tracker.update(Detections.empty())) == 0
-    assert list(tracker.update(dets([[1.0, 1.0]], [VEH], [0])).id) == [0]
+    assert list(tracker.update(dets([[1.0, 1.0]], [VEH], [0])).id) == [2]  # ids are never reused
 
 
 @pytest.mark.parametrize("heading", [np.pi - 0.01, -np.pi + 0.01])

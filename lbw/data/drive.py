@@ -4,7 +4,10 @@ The expert drives vehicle 0 (the ego) on random routes that grow as it drives, a
 traffic. Every frame (10 Hz) the ego casts its LiDAR, detects vehicles and pedestrians, reads
 the lights it can see and updates its tracker. Detections are stored flat, with ``det_offset``
 pointing at each frame's rows. When the ego is respawned out of a deadlock the drive starts a new
-``segment`` and the tracker starts afresh.
+``segment`` and the tracker starts afresh. The ego is also moved to a random free spot every
+``relocate_every`` seconds: one car's random routes revisit the same loops, and a drive that
+starts afresh in many places covers the town's bends and junctions in both directions (a single
+60-minute Town01 drive had one left bend under follow-lane against 294 right ones).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ class DriveConfig:
     minutes: float = 10.0  # simulated
     seed: int = 0
     traffic: Traffic = Traffic.DENSE
+    relocate_every: float = 120.0  # [s] simulated; the ego restarts somewhere random (0 = never)
     lidar: LidarConfig = LidarConfig()
     detection: DetectionConfig = DetectionConfig()
     tracker: TrackerConfig = TrackerConfig()
@@ -112,9 +116,12 @@ def drive(
     true_lights = np.zeros((n_frames, g), np.int8)
     prev = world.pose[:, :2].copy()
     seg = 0
+    relocate = int(round(cfg.relocate_every / DT)) if cfg.relocate_every > 0 else 0
     for t in range(n_frames):
+        relocated = bool(relocate and t > 0 and t % relocate == 0 and world.respawn(0))
         world.step()
         moved = np.linalg.norm(world.pose[:, :2] - prev, axis=1) > RESPAWN_JUMP
+        moved[0] |= relocated
         prev = world.pose[:, :2].copy()
         if moved[0]:
             seg += 1

@@ -25,7 +25,7 @@ from lbw.data.drive import DriveLog
 from lbw.data.samples import Samples
 
 FORMAT = "lbw-dataset"
-VERSION = 1
+VERSION = 2  # 2: collection drives relocate the ego (DriveConfig.relocate_every)
 DATA_FILE = "data.npz"
 META_FILE = "meta.json"
 

@@ -128,11 +128,13 @@ class Tracker:
     def __init__(self, config: TrackerConfig | None = None) -> None:
         self.config = config or TrackerConfig()
         self._f, self._q = cv_model(self.config.dt, self.config.accel_noise)
+        self._next_id = 0
         self.reset()
 
     def reset(self) -> None:
+        """Forget every track. Ids keep counting: they are unique over the tracker's life, so a
+        drive's segments never share one."""
         self._bank = _Bank.empty()
-        self._next_id = 0
 
     def update(self, detections: Detections) -> Tracks:
         cfg, b = self.config, self._bank

@@ -427,7 +427,7 @@ class World:
                 continue
             self.routes.extend(int(i), route)
         for i in np.nonzero(self.stopped_for[bg] > self.config.stuck_after)[0] + first:
-            self._respawn(int(i))
+            self.respawn(int(i))
 
     def _light_demand(self, reach: int = 40) -> np.ndarray:
         """``(G,)``: some vehicle's route reaches the group's stop line within ``reach`` metres."""
@@ -447,8 +447,10 @@ class World:
         are traffic, not deadlock; a queue that loops back on itself is deadlock."""
         return self.expert_reason[queue_heads(self.expert_leader)] == REASON_LIGHT
 
-    def _respawn(self, i: int) -> None:
-        """Resolve a deadlock: move a stuck background vehicle to a free spot away from the ego."""
+    def respawn(self, i: int) -> bool:
+        """Move background vehicle ``i`` to a random free spot away from the ego, on a new random
+        route (how deadlocks resolve, and how a collection drive visits the whole town). False
+        when no spot is free."""
         slots = self._spawn_slots()
         for k in self.rng.permutation(len(slots)):
             lid, s = slots[k]
@@ -458,7 +460,8 @@ class World:
             if clear and far:
                 self._place(i, lid, s)
                 self.respawns += 1
-                return
+                return True
+        return False
 
     # -- queries ---------------------------------------------------------------------------------
     def identify(self, shape: pymunk.Shape) -> tuple[str, int]:
