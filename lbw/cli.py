@@ -300,55 +300,98 @@ def train_cmd(
 @app.command("bench")
 def bench_cmd(
     model: Annotated[str, typer.Option(help="A model folder or model.pt, or 'expert'")],
-    suite: Annotated[str, typer.Option(help="nc-empty | nc-regular | nc-dense | ob")],
+    suite: Annotated[str, typer.Option(help="nc-empty | nc-regular | nc-dense | ob | t3-...")],
     seed: Annotated[int, typer.Option(help="Seed of the agent's perception noise")] = 0,
     town: Annotated[str | None, typer.Option(help="Town (default: the suite's test town)")] = None,
     episodes: Annotated[int | None, typer.Option(help="Run only the first N episodes")] = None,
-    batch: Annotated[int, typer.Option(help="Episodes stepped together (one model call)")] = 8,
-    threads: Annotated[
-        int | None, typer.Option(help="Torch threads (1 when other jobs share the cores)")
-    ] = None,
+    workers: Annotated[int, typer.Option(help="Worker processes (one torch thread each)")] = 2,
+    batch: Annotated[int, typer.Option(help="Episodes a worker steps together (one model call)")] = 8,
+    record: Annotated[bool, typer.Option(help="Write a Rerun .rrd per episode (reruns them)")] = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Drive a suite's episodes with a trained model (or the expert) as the ego."""
-    from lbw.bench.episode import run_episodes
-    from lbw.bench.summary import summarize
-    from lbw.control.agent import LearnedAgent
-    from lbw.control.policy import ExpertPolicy, Policy
+    """Drive a suite's episodes with a trained model (or the expert) as the ego; finished
+    episodes are stored in runs/bench/<hash>/ and never rerun."""
+    from lbw.bench.runner import BenchConfig, BenchError, bench
     from lbw.model.checkpoint import CheckpointError
 
     town_name, specs = _suite_specs(suite, town, episodes)
-    if batch < 1:
-        _fail("--batch must be >= 1")
-    if threads is not None:
-        if threads < 1:
-            _fail("--threads must be >= 1")
-        import torch
+    for name, value in (("--batch", batch), ("--workers", workers)):
+        if value < 1:
+            _fail(f"{name} must be >= 1")
+    config = BenchConfig(model=model, suite=suite, town=town_name, seed=seed, episodes=len(specs))
+    with _progress() as bar:
+        task = bar.add_task(f"bench {Path(model).name} {suite} {town_name}", total=len(specs))
+        try:
+            result = bench(
+                config,
+                workers=workers,
+                batch=batch,
+                record=record,
+                on_progress=lambda f, m: bar.update(task, completed=round(f * len(specs))),
+            )
+        except (BenchError, CheckpointError) as exc:
+            _fail(str(exc))
+    _emit({**result.summary(), "failures": result.failures()}, as_json)
 
-        torch.set_num_threads(threads)
-    policy: Policy
+
+@app.command("ablate")
+def ablate_cmd(
+    preset: Annotated[str | None, typer.Option(help="quick | paper")] = None,
+    spec: Annotated[Path | None, typer.Option(help="An ablation spec as a JSON file")] = None,
+    workers: Annotated[int, typer.Option(help="Steps run in parallel (processes)")] = 2,
+    out: Annotated[Path | None, typer.Option(help="Also write the tables' JSON here")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Run an ablation plan (collect -> train -> bench, cached per step) and print the paper's
+    tables beside the paper's numbers."""
+    import pydantic
+
+    from lbw.artifacts import config_hash, runs_dir
+    from lbw.pipeline import AblationSpec, expand, markdown, run_plan, tables
+    from lbw.pipeline import preset as get_preset
+
+    if (preset is None) == (spec is None):
+        _fail("give exactly one of --preset and --spec")
+    if workers < 1:
+        _fail("--workers must be >= 1")
     try:
-        policy = ExpertPolicy() if model == "expert" else LearnedAgent(model)
-    except CheckpointError as exc:
-        _fail(str(exc))
+        ablation = get_preset(preset) if preset else AblationSpec.model_validate_json(spec.read_text())  # type: ignore[union-attr]
+    except (ValueError, OSError, pydantic.ValidationError) as exc:
+        _fail(f"bad ablation spec: {exc}")
+    steps = expand(ablation)
     start = time.perf_counter()
     with _progress() as bar:
-        task = bar.add_task(f"bench {policy.name} {suite} {town_name}", total=len(specs))
-        results = run_episodes(specs, policy, batch=batch, seed=seed, on_result=lambda r: bar.advance(task))
-    summary = summarize(results)
+        task = bar.add_task(f"ablation: {len(steps)} steps", total=len(steps))
+
+        def on_step(step, status, result) -> None:
+            if status == "started":
+                err.print(f"  start  {step.label}", highlight=False)
+            else:
+                bar.advance(task)
+
+        try:
+            results = run_plan(steps, workers=workers, on_step=on_step)
+        except Exception as exc:  # a step failed: the finished ones stay cached
+            _fail(f"ablation stopped: {type(exc).__name__}: {exc}")
+    spec_json = ablation.model_dump(mode="json")
+    command = f"lbw ablate --preset {preset}" if preset else f"lbw ablate --spec {spec}"
+    report = {
+        "preset": preset,
+        "spec": spec_json,
+        "commands": [command + (f" --workers {workers}" if workers != 2 else "")],
+        **tables(steps, results),
+        "steps": len(steps),
+        "wall_s": round(time.perf_counter() - start, 1),
+    }
+    folder = runs_dir() / "ablations" / config_hash(spec_json, salt="ablation")
+    folder.mkdir(parents=True, exist_ok=True)
+    for path in [folder / "results.json", *([out] if out else [])]:
+        path.write_text(json.dumps(report, indent=1) + "\n")
+    err.print(markdown(report), highlight=False, markup=False)
     _emit(
-        {
-            "suite": suite,
-            "model": model,
-            "seed": seed,
-            **summary,
-            "failures": [
-                {"episode": r.episode, "outcome": str(r.outcome), "reason": r.reason}
-                for r in results
-                if r.outcome != "success"
-            ],
-            "wall_s": round(time.perf_counter() - start, 1),
-        },
+        report
+        if as_json
+        else {"steps": len(steps), "wall_s": report["wall_s"], "results": str(folder / "results.json")},
         as_json,
     )
 

@@ -138,7 +138,12 @@ def resolve_device(device: str) -> torch.device:
 
 
 def model_key(cfg: TrainConfig, data: StoredDataset, val: StoredDataset | None) -> str:
-    parts = {"train": config_dict(cfg), "data": data.meta["key"], "val": val.meta["key"] if val else None}
+    return model_key_for(cfg, data.meta["key"], val.meta["key"] if val else None)
+
+
+def model_key_for(cfg: TrainConfig, data_key: str, val_key: str | None) -> str:
+    """The model's folder name from the dataset keys alone: a plan knows it before collecting."""
+    parts = {"train": config_dict(cfg), "data": data_key, "val": val_key}
     return config_hash(parts, salt=f"model-v{MODEL_VERSION}")
 
 

@@ -1,0 +1,292 @@
+"""``bench(BenchConfig) -> BenchResult``: a policy over a suite, cached, resumable and parallel.
+
+A benchmark is a pure function of its config and the model file. Its folder
+``runs/bench/<hash>/`` (model content, suite, town, seed) holds one ``episodes/<episode id>.json``
+per finished episode, written whole the moment the episode ends, and ``meta.json`` (config,
+summary, timings) of the latest run. Finished episodes are read back, never rerun: a rerun costs
+nothing, an interrupted run resumes, and the first N episodes count towards the whole suite.
+
+Episodes are spread over worker processes (each steps ``batch`` episodes together, one network
+call for all of them). Every worker uses one torch thread, so an episode's result does not depend
+on how many workers ran or which episodes shared its batch (the agent's fixed inference chunks do
+the rest).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from lbw.artifacts import code_version, config_dict, config_hash, runs_dir
+from lbw.bench.episode import EpisodeResult, Outcome
+from lbw.bench.suites import EpisodeSpec, get_suite, suite_episodes
+from lbw.bench.summary import summarize
+from lbw.model.checkpoint import MODEL_FILE
+
+Progress = Callable[[float, str], None]
+BENCH_VERSION = 1  # bump when episode rules or the agent change what a config produces
+EXPERT = "expert"
+META_FILE = "meta.json"
+
+
+class BenchError(ValueError):
+    """A model that is not there, or a benchmark folder that cannot be read."""
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    model: str  # a model folder or model.pt, or "expert"
+    suite: str
+    town: str | None = None  # None: the suite's test town
+    seed: int = 0  # the agent's own randomness (its perception noise)
+    episodes: int | None = None  # the first N episodes of the suite
+    max_seconds: float | None = None  # cut every episode short (smoke tests); None: the suite's time-out
+
+    @property
+    def town_name(self) -> str:
+        return self.town or get_suite(self.suite).default_town
+
+    def specs(self) -> list[EpisodeSpec]:
+        specs = suite_episodes(get_suite(self.suite), self.town_name)
+        return specs if self.episodes is None else specs[: self.episodes]
+
+    def model_file(self) -> Path | None:
+        """The checkpoint file, ``None`` for the expert."""
+        if self.model == EXPERT:
+            return None
+        path = Path(self.model)
+        path = path / MODEL_FILE if path.is_dir() else path
+        if not path.is_file():
+            raise BenchError(
+                f"no model checkpoint at {self.model!r} (give a model folder, a model.pt or 'expert')"
+            )
+        return path
+
+    def key(self) -> str:
+        """The folder's name. The model is named by its file's content, so a moved or copied model
+        keeps its results; ``episodes`` is left out, so the first N episodes and the whole suite
+        share their episodes."""
+        file = self.model_file()
+        model_id = EXPERT if file is None else hashlib.sha256(file.read_bytes()).hexdigest()[:16]
+        identity = {
+            "model": model_id,
+            "suite": self.suite,
+            "town": self.town_name,
+            "seed": self.seed,
+            "max_seconds": self.max_seconds,
+        }
+        return config_hash(identity, salt=f"bench-v{BENCH_VERSION}")
+
+
+@dataclass(frozen=True)
+class BenchResult:
+    """``meta['summary']`` covers exactly ``episodes``; ``reused``: nothing had to run."""
+
+    path: Path
+    meta: dict[str, Any]
+    episodes: list[EpisodeResult]
+    reused: bool
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON ``lbw bench --json`` prints."""
+        m = self.meta
+        return {
+            "suite": m["config"]["suite"],
+            "town": m["town"],
+            "model": m["config"]["model"],
+            "seed": m["config"]["seed"],
+            **m["summary"],
+            "wall_s": m["wall_s"],
+            "path": str(self.path),
+            "reused": self.reused,
+        }
+
+    def failures(self) -> list[dict[str, str]]:
+        return [
+            {"episode": r.episode, "outcome": str(r.outcome), "reason": r.reason}
+            for r in self.episodes
+            if r.outcome != Outcome.SUCCESS
+        ]
+
+
+def bench_path(config: BenchConfig) -> Path:
+    return runs_dir() / "bench" / config.key()
+
+
+def _episode_file(folder: Path, spec: EpisodeSpec) -> Path:
+    return folder / "episodes" / f"{spec.id}.json"
+
+
+def _read_episode(path: Path) -> EpisodeResult | None:
+    try:
+        data = json.loads(path.read_text())
+        data["outcome"] = Outcome(data["outcome"])
+        return EpisodeResult(**data)
+    except (OSError, ValueError, TypeError, KeyError):
+        return None  # torn or stale: the episode runs again
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    """Whole or not at all: a killed worker never leaves half a file behind."""
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    tmp.replace(path)
+
+
+def _run_share(
+    config: BenchConfig,
+    specs: list[EpisodeSpec],
+    folder: str,
+    batch: int,
+    record: bool,
+    on_done: Callable[[], None] | None = None,
+) -> int:
+    """One worker's episodes; each result is written the moment it finishes."""
+    import torch
+
+    from lbw.bench.episode import run_episodes
+
+    torch.set_num_threads(1)
+    out = Path(folder)
+    policy = _policy(config)
+    extra: dict[str, Any] = {"record_dir": out / "recordings"} if record else {}
+
+    def store(result: EpisodeResult) -> None:
+        spec = EpisodeSpec(result.suite, result.town, result.route, result.traffic_seed)
+        _write_json(_episode_file(out, spec), result.to_json())
+        if on_done is not None:
+            on_done()
+
+    run_episodes(
+        specs,
+        policy,
+        batch=batch,
+        seed=config.seed,
+        max_seconds=config.max_seconds,
+        on_result=store,
+        **extra,
+    )
+    return len(specs)
+
+
+def _run_inline(
+    config: BenchConfig,
+    specs: list[EpisodeSpec],
+    folder: Path,
+    batch: int,
+    record: bool,
+    on_done: Callable[[], None],
+) -> None:
+    import torch
+
+    threads = torch.get_num_threads()
+    try:
+        _run_share(config, specs, str(folder), batch, record, on_done)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _policy(config: BenchConfig):
+    from lbw.control.agent import LearnedAgent
+    from lbw.control.policy import ExpertPolicy
+
+    file = config.model_file()
+    return ExpertPolicy() if file is None else LearnedAgent(file)
+
+
+def bench(
+    config: BenchConfig,
+    *,
+    workers: int = 1,
+    batch: int = 8,
+    record: bool = False,
+    on_progress: Progress | None = None,
+) -> BenchResult:
+    """Run ``config``'s episodes over ``workers`` processes, reusing every episode already in the
+    folder (``record`` reruns them all, to record them)."""
+    report = on_progress or (lambda f, m: None)
+    specs = config.specs()  # suite and town errors surface before any work
+    folder = bench_path(config)
+    (folder / "episodes").mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    done = set() if record else {s.id for s in specs if _read_episode(_episode_file(folder, s))}
+    todo = [s for s in specs if s.id not in done]
+    n_workers = max(1, min(workers, len(todo)))
+    report(len(done) / len(specs), f"{len(done)}/{len(specs)} episodes done")
+    if todo and n_workers == 1:
+        finished = [len(done)]
+
+        def one_more() -> None:
+            finished[0] += 1
+            report(finished[0] / len(specs), f"{finished[0]}/{len(specs)} episodes done")
+
+        _run_inline(config, todo, folder, batch, record, one_more)
+    elif todo:
+        _run_pool(
+            config,
+            todo,
+            folder,
+            batch,
+            record,
+            n_workers,
+            lambda n: report(n / len(specs), f"{n}/{len(specs)} episodes done"),
+        )
+    results = [_read_episode(_episode_file(folder, s)) for s in specs]
+    missing = [s.id for s, r in zip(specs, results, strict=True) if r is None]
+    if missing:
+        raise BenchError(f"{folder}: episodes {', '.join(missing[:5])} did not finish")
+    episodes = [r for r in results if r is not None]
+    meta = {
+        "format": "lbw-bench",
+        "version": BENCH_VERSION,
+        "key": folder.name,
+        "config": config_dict(config),
+        "town": config.town_name,
+        "code": code_version(),
+        "summary": summarize(episodes),
+        "reused_episodes": len(done),
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "workers": n_workers,
+    }
+    if todo:
+        _write_json(folder / META_FILE, meta)  # the latest run that did work
+    report(1.0, "done")
+    return BenchResult(folder, meta, episodes, reused=not todo)
+
+
+def _run_pool(
+    config: BenchConfig,
+    specs: list[EpisodeSpec],
+    folder: Path,
+    batch: int,
+    record: bool,
+    n_workers: int,
+    on_count: Callable[[int], None],
+) -> None:
+    shares = [specs[k::n_workers] for k in range(n_workers)]
+    spawn = multiprocessing.get_context("spawn")  # forking a process that ran torch can hang
+    with ProcessPoolExecutor(max_workers=n_workers, mp_context=spawn) as pool:
+        futures = [pool.submit(_run_share, config, s, str(folder), batch, record) for s in shares]
+        pending = set(futures)
+        while pending:
+            _, pending = wait(pending, timeout=1.0)
+            on_count(len(list((folder / "episodes").glob("*.json"))))
+        for f in futures:
+            f.result()  # a worker's error surfaces here
+
+
+def is_done(config: BenchConfig) -> bool:
+    """Every episode of ``config`` has a stored result."""
+    try:
+        folder = bench_path(config)
+        return all(_read_episode(_episode_file(folder, s)) for s in config.specs())
+    except BenchError:
+        return False

@@ -1,0 +1,348 @@
+"""Ablation plans (DESIGN.md section 4): a spec expands into a DAG of collect -> train -> bench.
+
+Every step is keyed by the content hash of its config, which is also its artifact folder for
+collect and train steps (``runs/datasets/<key>``, ``runs/models/<key>``); a step whose artifact
+exists is reused, never recomputed. Ego and LbW variants share one dataset per budget,
+refurbishment depends on the ego model of the same data and seed, and every training run
+depends on the one validation collection, so nothing is computed twice even in parallel.
+
+``tables(steps, results)`` turns the bench results into the paper's tables, ``markdown`` prints
+them beside the paper's numbers. The same plan has two front ends: ``run_plan`` (``lbw ablate``,
+a local process pool) and the backend's job queue, which stores each step as a job and calls
+``run_step`` in a worker.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import multiprocessing
+import os
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from lbw.artifacts import config_hash
+from lbw.bench.runner import BenchConfig, bench
+from lbw.bench.runner import is_done as bench_done
+from lbw.bench.suites import SUITES
+from lbw.data.collect import CollectConfig, collect, dataset_path
+from lbw.data.drive import DriveConfig
+from lbw.sim.world import Traffic
+from lbw.tables import markdown, tables
+from lbw.train.bc import VALIDATION, TrainConfig, Variant, model_dir, model_key_for
+
+Progress = Callable[[float, str], None]
+DATA_SEED = 0  # one dataset per budget; the training seed varies, the data does not (PROTOCOL.md)
+TOWN02_SUITES = ("nc-regular", "nc-dense", "ob")
+TOWN03_SUITES = ("t3-nc-regular", "t3-nc-dense", "t3-ob")
+EXPERT = "expert"
+__all__ = [
+    "AblationSpec",
+    "NoiseStudy",
+    "PRESETS",
+    "Step",
+    "StepKind",
+    "expand",
+    "is_done",
+    "markdown",
+    "preset",
+    "run_plan",
+    "run_step",
+    "tables",
+]
+
+
+class StepKind(enum.StrEnum):
+    COLLECT = "collect"
+    TRAIN = "train"
+    BENCH = "bench"
+
+
+class NoiseStudy(BaseModel):
+    """The paper's Table 3: one variant and budget under waypoint noise, with and without
+    refurbishment."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    variant: Variant = Variant.LBW_LATE
+    budget: float = Field(default=60.0, gt=0, description="minutes")
+    wp_noise: float = Field(default=1.0, ge=0, description="[m]")
+    refurbish: float = Field(default=0.5, ge=0, le=1, description="beta")
+
+
+class AblationSpec(BaseModel):
+    """Variants x budgets x seeds x (refurbish x wp_noise) x suites. Rows with refurbishment or
+    waypoint noise make the paper's Table 3; the plain rows Table 1."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    variants: list[Variant] = Field(min_length=1)
+    budgets: list[float] = Field(min_length=1, description="minutes of ego driving in the training town")
+    seeds: list[int] = Field(default=[0], min_length=1, description="training seeds")
+    suites: list[str] = Field(default=list(TOWN02_SUITES), min_length=1)
+    episodes: int | None = Field(default=None, ge=1, description="first N episodes of each suite")
+    refurbish: list[float | None] = Field(default=[None], min_length=1, description="betas; null = off")
+    wp_noise: list[float] = Field(default=[0.0], min_length=1, description="[m] noise on LbW labels")
+    sample_budget: int | None = Field(default=None, ge=1, description="training samples per model")
+    town: str = "Town01"
+    traffic: Traffic = Traffic.DENSE
+    validate_models: bool = Field(default=True, description="measure val_l1 on the Town02 collection")
+    expert: bool = Field(default=True, description="also bench the expert: the reference row")
+    bench_seed: int = 0
+    noise_study: NoiseStudy | None = None
+
+    @field_validator("budgets")
+    @classmethod
+    def _positive_budgets(cls, v: list[float]) -> list[float]:
+        if any(not math.isfinite(b) or b <= 0 for b in v):
+            raise ValueError("every budget must be a positive number of minutes")
+        return v
+
+    @field_validator("suites")
+    @classmethod
+    def _known_suites(cls, v: list[str]) -> list[str]:
+        unknown = [s for s in v if s not in SUITES]
+        if unknown:
+            raise ValueError(f"unknown suite(s) {', '.join(unknown)}; available: {', '.join(SUITES)}")
+        return v
+
+    @field_validator("refurbish")
+    @classmethod
+    def _betas(cls, v: list[float | None]) -> list[float | None]:
+        if any(b is not None and not 0.0 <= b <= 1.0 for b in v):
+            raise ValueError("every refurbish beta must be in [0, 1] (or null for none)")
+        return v
+
+    @field_validator("wp_noise")
+    @classmethod
+    def _noise(cls, v: list[float]) -> list[float]:
+        if any(not math.isfinite(s) or s < 0 for s in v):
+            raise ValueError("every wp_noise must be >= 0 m")
+        return v
+
+
+PRESETS: dict[str, AblationSpec] = {
+    # PROTOCOL.md's full design: Table 1 (4 variants x 3 budgets x 3 seeds x 3 suites x 50 episodes)
+    # and Table 3 (lbw-late on 60 minutes with 1 m waypoint noise, with and without refurbishment).
+    "paper": AblationSpec(
+        variants=list(Variant),
+        budgets=[60, 30, 10],
+        seeds=[0, 1, 2],
+        suites=list(TOWN02_SUITES),
+        noise_study=NoiseStudy(),
+    ),
+    # Answers "does LbW beat Ego at 10 minutes?" in about 30 minutes here: one budget, one seed,
+    # the plain and the late-fusion LbW variant, 25 episodes (routes 0-12) per suite, 100k samples.
+    "quick": AblationSpec(
+        variants=[Variant.EGO, Variant.LBW, Variant.LBW_LATE],
+        budgets=[10],
+        seeds=[0],
+        suites=list(TOWN02_SUITES),
+        episodes=25,
+        sample_budget=100_000,
+    ),
+}
+
+
+def preset(name: str) -> AblationSpec:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown preset {name!r}; choose {' or '.join(PRESETS)}") from None
+
+
+@dataclass(frozen=True)
+class Step:
+    kind: StepKind
+    key: str  # content hash of the config; the artifact folder of collect and train steps
+    params: dict[str, Any]  # JSON; run_step(kind, params) rebuilds the config from it
+    deps: tuple[str, ...]
+    label: str
+    tags: dict[str, Any] = field(default_factory=dict)  # what a bench result is a cell of
+
+
+# -- configs from params (the JSON a job row stores) ----------------------------------------------
+def collect_config(p: dict[str, Any]) -> CollectConfig:
+    return CollectConfig(
+        drive=DriveConfig(
+            town=p["town"], minutes=float(p["minutes"]), seed=int(p["seed"]), traffic=Traffic(p["traffic"])
+        )
+    )
+
+
+def train_config(p: dict[str, Any]) -> TrainConfig:
+    cfg = TrainConfig(
+        variant=Variant(p["variant"]),
+        seed=int(p["seed"]),
+        refurbish=p.get("refurbish"),
+        wp_noise=float(p.get("wp_noise", 0.0)),
+    )
+    return replace(cfg, sample_budget=int(p["sample_budget"])) if p.get("sample_budget") else cfg
+
+
+def _train_key(p: dict[str, Any]) -> str:
+    val = VALIDATION.key() if p["validate"] else None
+    return model_key_for(train_config(p), collect_config(p["data"]).key(), val)
+
+
+def bench_config(p: dict[str, Any]) -> BenchConfig:
+    model = EXPERT if p["model"] == EXPERT else str(model_dir(_train_key(p["model"])))
+    return BenchConfig(model=model, suite=p["suite"], seed=int(p["seed"]), episodes=p.get("episodes"))
+
+
+# -- expansion -------------------------------------------------------------------------------------
+def _collect_step(p: dict[str, Any], label: str) -> Step:
+    return Step(StepKind.COLLECT, collect_config(p).key(), p, (), label)
+
+
+def _train_step(p: dict[str, Any], deps: tuple[str, ...]) -> Step:
+    extra = f" beta {p['refurbish']}" if p.get("refurbish") is not None else ""
+    extra += f" noise {p['wp_noise']} m" if p.get("wp_noise") else ""
+    label = f"train {p['variant']} {p['data']['minutes']:g} min seed {p['seed']}{extra}"
+    return Step(StepKind.TRAIN, _train_key(p), p, deps, label)
+
+
+def _bench_step(p: dict[str, Any], dep: str | None, tags: dict[str, Any], label: str) -> Step:
+    return Step(StepKind.BENCH, config_hash(p, salt="bench-step"), p, (dep,) if dep else (), label, tags)
+
+
+def expand(spec: AblationSpec) -> list[Step]:
+    """The plan's steps in dependency order, each once."""
+    steps: dict[str, Step] = {}
+
+    def add(step: Step) -> str:
+        steps.setdefault(step.key, step)
+        return step.key
+
+    val_key = None
+    if spec.validate_models:
+        val_key = add(
+            Step(StepKind.COLLECT, VALIDATION.key(), _drive_params(VALIDATION), (), "collect validation")
+        )
+    for variant, budget, seed, beta, noise in _grid(spec):
+        data = {"town": spec.town, "minutes": budget, "seed": DATA_SEED, "traffic": str(spec.traffic)}
+        data_key = add(_collect_step(data, f"collect {spec.town} {budget:g} min"))
+        base = {
+            "data": data,
+            "seed": seed,
+            "sample_budget": spec.sample_budget,
+            "validate": spec.validate_models,
+        }
+        deps = tuple(k for k in (data_key, val_key) if k)
+        if beta is not None:  # refurbishment reuses the ego model of the same data and seed
+            deps += (add(_train_step({**base, "variant": "ego", "refurbish": None, "wp_noise": 0.0}, deps)),)
+        train = {**base, "variant": str(variant), "refurbish": beta, "wp_noise": noise}
+        model_key = add(_train_step(train, deps))
+        table = "table1" if beta is None and noise == 0 else "table3"
+        for suite in spec.suites:
+            tags = {
+                "variant": str(variant),
+                "budget": budget,
+                "seed": seed,
+                "suite": suite,
+                "table": table,
+                "refurbish": beta,
+                "wp_noise": noise,
+            }
+            p = {"model": train, "suite": suite, "seed": spec.bench_seed, "episodes": spec.episodes}
+            add(_bench_step(p, model_key, tags, f"bench {train['variant']} {budget:g} min s{seed} {suite}"))
+    if spec.expert:
+        for suite in spec.suites:
+            p = {"model": EXPERT, "suite": suite, "seed": spec.bench_seed, "episodes": spec.episodes}
+            tags = {"variant": EXPERT, "suite": suite, "table": "expert"}
+            add(_bench_step(p, None, tags, f"bench expert {suite}"))
+    return list(steps.values())
+
+
+def _grid(spec: AblationSpec) -> list[tuple[Variant, float, int, float | None, float]]:
+    rows: list[tuple[Variant, float, int, float | None, float]] = [
+        (v, b, s, beta, noise)
+        for v in spec.variants
+        for b in spec.budgets
+        for s in spec.seeds
+        for beta in spec.refurbish
+        for noise in spec.wp_noise
+        if not (v == Variant.EGO and beta is not None)  # the ego variant has nothing to refurbish
+    ]
+    study = spec.noise_study
+    if study is not None:
+        for s in spec.seeds:
+            for beta in (None, study.refurbish):
+                row = (study.variant, study.budget, s, beta, study.wp_noise)
+                if row not in rows:
+                    rows.append(row)
+    return rows
+
+
+def _drive_params(cfg: CollectConfig) -> dict[str, Any]:
+    d = cfg.drive
+    return {"town": d.town, "minutes": d.minutes, "seed": d.seed, "traffic": str(d.traffic)}
+
+
+# -- running ---------------------------------------------------------------------------------------
+def is_done(step: Step) -> bool:
+    if step.kind == StepKind.COLLECT:
+        return (dataset_path(collect_config(step.params)) / "meta.json").is_file()
+    if step.kind == StepKind.TRAIN:
+        return (model_dir(step.key) / "meta.json").is_file()
+    cfg = bench_config(step.params)
+    return (
+        cfg.model == EXPERT or (model_dir(_train_key(step.params["model"])) / "meta.json").is_file()
+    ) and bench_done(cfg)
+
+
+def run_step(kind: str, params: dict[str, Any], on_progress: Progress | None = None) -> dict[str, Any]:
+    """Run one step here and return its JSON result (a reused artifact returns at once)."""
+    from lbw.data.store import read_dataset
+    from lbw.train.bc import train
+
+    kind = StepKind(kind)
+    if kind == StepKind.COLLECT:
+        return collect(collect_config(params), on_progress=on_progress).summary()
+    if kind == StepKind.TRAIN:
+        data = read_dataset(dataset_path(collect_config(params["data"])))
+        val = read_dataset(dataset_path(VALIDATION)) if params["validate"] else None
+        return train(train_config(params), data, val=val, on_progress=on_progress).summary()
+    result = bench(bench_config(params), on_progress=on_progress)
+    return {**result.summary(), "episode_results": [r.to_json() for r in result.episodes]}
+
+
+def _worker_init(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def run_plan(
+    steps: list[Step],
+    *,
+    workers: int = 2,
+    on_step: Callable[[Step, str, dict[str, Any] | None], None] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Run ``steps`` in a pool of ``workers`` processes, each as soon as its dependencies are done.
+    ``on_step(step, status, result)`` sees "started" and "done". Returns every step's result."""
+    report = on_step or (lambda s, st, r: None)
+    results: dict[str, dict[str, Any]] = {}
+    waiting = list(steps)
+    running: dict[Future, Step] = {}
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(
+        workers, mp_context=spawn, initializer=_worker_init, initargs=(threads,)
+    ) as pool:
+        while waiting or running:
+            ready = [s for s in waiting if all(d in results for d in s.deps)]
+            for s in ready[: max(0, workers - len(running))]:
+                waiting.remove(s)
+                report(s, "started", None)
+                running[pool.submit(run_step, str(s.kind), s.params)] = s
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for f in done:
+                s = running.pop(f)
+                results[s.key] = f.result()  # a failed step stops the plan with its error
+                report(s, "done", results[s.key])
+    return results
