@@ -1,0 +1,95 @@
+"""Ablation plans: validation, expansion into a shared DAG, a tiny plan end to end, the tables."""
+
+from __future__ import annotations
+
+import json
+
+import pydantic
+import pytest
+from typer.testing import CliRunner
+
+from lbw.cli import app
+from lbw.pipeline import PRESETS, AblationSpec, StepKind, expand, is_done, preset, run_plan
+from lbw.tables import markdown, tables
+
+TINY = {
+    "variants": ["ego", "lbw"],
+    "budgets": [0.1],
+    "suites": ["nc-empty"],
+    "episodes": 1,
+    "sample_budget": 64,
+    "validate_models": False,
+}
+
+
+def test_specs_are_validated_naming_the_field() -> None:
+    for bad, field in [
+        ({**TINY, "variants": ["ego", "teleport"]}, "variants"),
+        ({**TINY, "budgets": [-5]}, "budgets"),
+        ({**TINY, "suites": ["nc-foggy"]}, "suites"),
+        ({**TINY, "refurbish": [1.5]}, "refurbish"),
+        ({**TINY, "colour": "red"}, "colour"),
+    ]:
+        with pytest.raises(pydantic.ValidationError) as exc:
+            AblationSpec.model_validate(bad)
+        assert field in str(exc.value)
+    with pytest.raises(ValueError, match="unknown preset 'huge'"):
+        preset("huge")
+
+
+def test_expansion_shares_data_and_ego_models() -> None:
+    spec = AblationSpec(variants=["ego", "lbw", "lbw-late"], budgets=[10, 60], seeds=[0, 1], refurbish=[None, 0.5])
+    steps = expand(spec)
+    keys = [s.key for s in steps]
+    assert len(keys) == len(set(keys))
+    position = {k: i for i, k in enumerate(keys)}
+    assert all(position[d] < position[s.key] for s in steps for d in s.deps)  # dependency order
+    kinds = [s.kind for s in steps]
+    assert kinds.count(StepKind.COLLECT) == 3  # two budgets + the validation drive
+    # ego: 2 budgets x 2 seeds; lbw and lbw-late with and without refurbishment: 2 x 2 x 2 x 2
+    assert kinds.count(StepKind.TRAIN) == 4 + 16
+    refurbished = [s for s in steps if s.kind == StepKind.TRAIN and s.params["refurbish"] is not None]
+    ego_keys = {s.key for s in steps if s.kind == StepKind.TRAIN and s.params["variant"] == "ego"}
+    assert all(set(s.deps) & ego_keys for s in refurbished)
+    benches = [s for s in steps if s.kind == StepKind.BENCH]
+    assert len(benches) == (4 + 16 + 1) * 3  # every model and the expert on three suites
+    assert {s.tags["table"] for s in benches} == {"table1", "table3", "expert"}
+    assert len(expand(PRESETS["paper"])) > len(expand(PRESETS["quick"])) > 0
+
+
+def test_tiny_plan_runs_end_to_end_and_fills_the_tables(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("LBW_RUNS_DIR", str(tmp_path))
+    spec = AblationSpec.model_validate(TINY)
+    steps = expand(spec)
+    assert not any(is_done(s) for s in steps)
+    seen: list[str] = []
+    results = run_plan(steps, workers=2, on_step=lambda s, status, r: seen.append(status))
+    assert set(results) == {s.key for s in steps} and all(is_done(s) for s in steps)
+    assert seen.count("done") == len(steps)
+    bench = [results[s.key] for s in steps if s.kind == StepKind.BENCH]
+    assert len(bench) == 3 and all(r["episodes"] == 1 and len(r["episode_results"]) == 1 for r in bench)
+    table = tables(steps, results)
+    assert set(table["table1"]) == {"ego", "lbw"}
+    cell = table["table1"]["ego"]["0.1"]["nc-empty"]
+    assert cell["n"] == 1 and 0 <= cell["mean"] <= 100
+    assert table["expert"] == {"nc-empty": 100.0}
+    text = markdown(table)
+    assert "| Ego |" in text and "Expert" in text
+    # the CLI runs the same plan again: every step is reused and the tables are the same
+    spec_file = tmp_path / "spec.json"
+    spec_file.write_text(json.dumps(TINY))
+    out = tmp_path / "results.json"
+    result = CliRunner().invoke(app, ["ablate", "--spec", str(spec_file), "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    written = json.loads(out.read_text())
+    assert written["table1"] == table["table1"] and written["expert"] == table["expert"]
+
+
+def test_ablate_cli_errors(tmp_path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({**TINY, "budgets": "lots"}))
+    runner = CliRunner()
+    result = runner.invoke(app, ["ablate", "--spec", str(bad)])
+    assert result.exit_code == 2 and "budgets" in result.output
+    result = runner.invoke(app, ["ablate"])
+    assert result.exit_code == 2 and "exactly one of --preset and --spec" in result.output
