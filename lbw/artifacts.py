@@ -22,9 +22,16 @@ def runs_dir() -> Path:
     return Path(os.environ.get("LBW_RUNS_DIR", "runs"))
 
 
+OMIT_DEFAULT = {"omit_default": True}  # field metadata: a field added later keeps old keys valid
+
+
 def _plain(value: Any) -> Any:
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {
+            f.name: _plain(getattr(value, f.name))
+            for f in dataclasses.fields(value)
+            if not (f.metadata.get("omit_default") and getattr(value, f.name) == f.default)
+        }
     if isinstance(value, enum.Enum):
         return value.value
     if isinstance(value, (list, tuple)):

@@ -93,6 +93,8 @@ class AblationSpec(BaseModel):
     validate_models: bool = Field(default=True, description="measure val_l1 on the Town02 collection")
     expert: bool = Field(default=True, description="also bench the expert: the reference row")
     bench_seed: int = 0
+    adaptation_minutes: float = Field(default=10.0, gt=0, description="Town03 data for the t3 suites")
+    adaptation_samples: int = Field(default=50_000, ge=1, description="fine-tuning samples per model")
     noise_study: NoiseStudy | None = None
 
     @field_validator("budgets")
@@ -126,13 +128,14 @@ class AblationSpec(BaseModel):
 
 
 PRESETS: dict[str, AblationSpec] = {
-    # PROTOCOL.md's full design: Table 1 (4 variants x 3 budgets x 3 seeds x 3 suites x 50 episodes)
-    # and Table 3 (lbw-late on 60 minutes with 1 m waypoint noise, with and without refurbishment).
+    # PROTOCOL.md's full design: Table 1 (4 variants x 3 budgets x 3 seeds x 3 suites x 50 episodes),
+    # Table 2 (the 60-minute models fine-tuned on 10 minutes of Town03, 3 Town03 suites) and
+    # Table 3 (lbw-late on 60 minutes with 1 m waypoint noise, with and without refurbishment).
     "paper": AblationSpec(
         variants=list(Variant),
         budgets=[60, 30, 10],
         seeds=[0, 1, 2],
-        suites=list(TOWN02_SUITES),
+        suites=[*TOWN02_SUITES, *TOWN03_SUITES],
         noise_study=NoiseStudy(),
     ),
     # Answers "does LbW beat Ego at 10 minutes?" in about 30 minutes here: one budget, one seed,
@@ -167,11 +170,14 @@ class Step:
 
 # -- configs from params (the JSON a job row stores) ----------------------------------------------
 def collect_config(p: dict[str, Any]) -> CollectConfig:
-    return CollectConfig(
-        drive=DriveConfig(
-            town=p["town"], minutes=float(p["minutes"]), seed=int(p["seed"]), traffic=Traffic(p["traffic"])
-        )
+    drive = DriveConfig(
+        town=p["town"],
+        minutes=float(p["minutes"]),
+        seed=int(p["seed"]),
+        traffic=Traffic(p["traffic"]),
+        held_out=bool(p.get("held_out", False)),
     )
+    return CollectConfig(drive=drive)
 
 
 def train_config(p: dict[str, Any]) -> TrainConfig:
@@ -180,6 +186,7 @@ def train_config(p: dict[str, Any]) -> TrainConfig:
         seed=int(p["seed"]),
         refurbish=p.get("refurbish"),
         wp_noise=float(p.get("wp_noise", 0.0)),
+        init=_train_key(p["init"]) if p.get("init") else None,
     )
     return replace(cfg, sample_budget=int(p["sample_budget"])) if p.get("sample_budget") else cfg
 
@@ -202,7 +209,9 @@ def _collect_step(p: dict[str, Any], label: str) -> Step:
 def _train_step(p: dict[str, Any], deps: tuple[str, ...]) -> Step:
     extra = f" beta {p['refurbish']}" if p.get("refurbish") is not None else ""
     extra += f" noise {p['wp_noise']} m" if p.get("wp_noise") else ""
-    label = f"train {p['variant']} {p['data']['minutes']:g} min seed {p['seed']}{extra}"
+    extra += f" fine-tuned on {p['data']['town']}" if p.get("init") else ""
+    minutes = p["init"]["data"]["minutes"] if p.get("init") else p["data"]["minutes"]
+    label = f"train {p['variant']} {minutes:g} min seed {p['seed']}{extra}"
     return Step(StepKind.TRAIN, _train_key(p), p, deps, label)
 
 
@@ -211,7 +220,9 @@ def _bench_step(p: dict[str, Any], dep: str | None, tags: dict[str, Any], label:
 
 
 def expand(spec: AblationSpec) -> list[Step]:
-    """The plan's steps in dependency order, each once."""
+    """The plan's steps in dependency order, each once. Town02 suites bench the Town01 models;
+    Town03 suites (Table 2) bench each variant fine-tuned on the adaptation data from its model
+    of the largest budget."""
     steps: dict[str, Step] = {}
 
     def add(step: Step) -> str:
@@ -223,8 +234,12 @@ def expand(spec: AblationSpec) -> list[Step]:
         val_key = add(
             Step(StepKind.COLLECT, VALIDATION.key(), _drive_params(VALIDATION), (), "collect validation")
         )
+    town02 = [s for s in spec.suites if s not in TOWN03_SUITES]
+    town03 = [s for s in spec.suites if s in TOWN03_SUITES]
+    adapt = {"town": "Town03", "minutes": spec.adaptation_minutes, "seed": DATA_SEED}
+    adapt |= {"traffic": str(spec.traffic), "held_out": True}
     for variant, budget, seed, beta, noise in _grid(spec):
-        data = {"town": spec.town, "minutes": budget, "seed": DATA_SEED, "traffic": str(spec.traffic)}
+        data = {"town": spec.town, "minutes": float(budget), "seed": DATA_SEED, "traffic": str(spec.traffic)}
         data_key = add(_collect_step(data, f"collect {spec.town} {budget:g} min"))
         base = {
             "data": data,
@@ -237,25 +252,40 @@ def expand(spec: AblationSpec) -> list[Step]:
             deps += (add(_train_step({**base, "variant": "ego", "refurbish": None, "wp_noise": 0.0}, deps)),)
         train = {**base, "variant": str(variant), "refurbish": beta, "wp_noise": noise}
         model_key = add(_train_step(train, deps))
-        table = "table1" if beta is None and noise == 0 else "table3"
-        for suite in spec.suites:
-            tags = {
-                "variant": str(variant),
-                "budget": budget,
-                "seed": seed,
-                "suite": suite,
-                "table": table,
-                "refurbish": beta,
-                "wp_noise": noise,
-            }
-            p = {"model": train, "suite": suite, "seed": spec.bench_seed, "episodes": spec.episodes}
-            add(_bench_step(p, model_key, tags, f"bench {train['variant']} {budget:g} min s{seed} {suite}"))
+        plain = beta is None and noise == 0
+        tags = {"variant": str(variant), "budget": budget, "seed": seed, "refurbish": beta, "wp_noise": noise}
+        for suite in town02:
+            _add_bench(add, spec, train, model_key, {**tags, "table": "table1" if plain else "table3"}, suite)
+        if town03 and plain and budget == max(spec.budgets):
+            adapt_key = add(
+                _collect_step(adapt, f"collect Town03 {spec.adaptation_minutes:g} min adaptation")
+            )
+            tuned = {**train, "data": adapt, "init": train, "sample_budget": spec.adaptation_samples}
+            tuned_key = add(_train_step(tuned, tuple(k for k in (adapt_key, val_key, model_key) if k)))
+            for suite in town03:
+                _add_bench(add, spec, tuned, tuned_key, {**tags, "table": "table2"}, suite)
     if spec.expert:
         for suite in spec.suites:
             p = {"model": EXPERT, "suite": suite, "seed": spec.bench_seed, "episodes": spec.episodes}
-            tags = {"variant": EXPERT, "suite": suite, "table": "expert"}
-            add(_bench_step(p, None, tags, f"bench expert {suite}"))
+            add(
+                _bench_step(
+                    p, None, {"variant": EXPERT, "suite": suite, "table": "expert"}, f"bench expert {suite}"
+                )
+            )
     return list(steps.values())
+
+
+def _add_bench(
+    add: Callable[[Step], str],
+    spec: AblationSpec,
+    train: dict[str, Any],
+    model_key: str,
+    tags: dict[str, Any],
+    suite: str,
+) -> None:
+    p = {"model": train, "suite": suite, "seed": spec.bench_seed, "episodes": spec.episodes}
+    label = f"bench {train['variant']} {tags['budget']:g} min s{tags['seed']} {suite}"
+    add(_bench_step(p, model_key, {**tags, "suite": suite}, label))
 
 
 def _grid(spec: AblationSpec) -> list[tuple[Variant, float, int, float | None, float]]:

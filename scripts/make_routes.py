@@ -1,9 +1,11 @@
 """Generate the suites' route files (lbw/sim/towns/<Town>.routes.json).
 
 Each route set gets 25 start/goal pairs drawn with a fixed seed, with route lengths in the town's
-range, every one checked drivable by the expert alone on an empty town. Run:
+range, every one checked drivable by the expert alone on an empty town. The Town03 adaptation
+sets (``t3-nocrash``, ``t3-ob``) keep only routes that pass at least one held-out maneuver
+(lbw.sim.maneuvers). Sets already in a file are kept as they are unless ``--redo`` is given. Run:
 
-    python scripts/make_routes.py Town01 Town02 Town03
+    python scripts/make_routes.py Town01 Town02 Town03 [--redo]
 """
 
 from __future__ import annotations
@@ -14,12 +16,14 @@ import sys
 import numpy as np
 
 from lbw.bench.suites import ROUTES_FORMAT, ROUTES_VERSION, routes_path
+from lbw.sim.maneuvers import adaptation_split
 from lbw.sim.planner import NoRouteError, RouteAnchor, plan_route
 from lbw.sim.town import load_town
 from lbw.sim.world import COLLISIONS, World, WorldConfig
 
 LENGTHS = {"Town01": (250.0, 600.0), "Town02": (150.0, 400.0), "Town03": (250.0, 600.0)}
 SET_SEEDS = {"nocrash": 11, "ob": 22}
+HELD_OUT_SETS = {"t3-nocrash": 33, "t3-ob": 44}  # Town03 only
 PER_SET = 25
 
 
@@ -39,12 +43,17 @@ def _pose(lane, s: float) -> list[float]:
     return [round(float(v), 3) for v in (*lane.position(s), float(lane.heading_at(s)))]
 
 
-def make(town_name: str) -> dict:
+def make(town_name: str, keep: dict[str, list]) -> dict:
     town = load_town(town_name)
     lo, hi = LENGTHS.get(town_name, (250.0, 600.0))
     lanes = [lane for lane in town.road_lanes() if lane.length > 20]
+    held, _ = adaptation_split(town_name)
+    sets = {**SET_SEEDS, **(HELD_OUT_SETS if held else {})}
     out: dict[str, list] = {}
-    for name, seed in SET_SEEDS.items():
+    for name, seed in sets.items():
+        if name in keep:
+            out[name] = keep[name]
+            continue
         rng = np.random.default_rng(seed)
         chosen: list[dict] = []
         while len(chosen) < PER_SET:
@@ -54,6 +63,8 @@ def make(town_name: str) -> dict:
             try:
                 route = plan_route(town, RouteAnchor(lanes[a].id, sa), RouteAnchor(lanes[b].id, sb))
             except NoRouteError:
+                continue
+            if name in HELD_OUT_SETS and not set(route.lanes) & held:
                 continue
             if not lo <= route.length <= hi or not drivable(town_name, route):
                 continue
@@ -66,8 +77,11 @@ def make(town_name: str) -> dict:
 
 
 if __name__ == "__main__":
-    for name in sys.argv[1:] or ["Town01", "Town02", "Town03"]:
-        data = make(name)
+    redo = "--redo" in sys.argv
+    for name in [a for a in sys.argv[1:] if a != "--redo"] or ["Town01", "Town02", "Town03"]:
+        path = routes_path(name)
+        keep = {} if redo or not path.exists() else json.loads(path.read_text())["routes"]
+        data = make(name, keep)
         text = (
             "{\n"
             + ",\n".join(

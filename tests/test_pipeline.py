@@ -38,7 +38,9 @@ def test_specs_are_validated_naming_the_field() -> None:
 
 
 def test_expansion_shares_data_and_ego_models() -> None:
-    spec = AblationSpec(variants=["ego", "lbw", "lbw-late"], budgets=[10, 60], seeds=[0, 1], refurbish=[None, 0.5])
+    spec = AblationSpec(
+        variants=["ego", "lbw", "lbw-late"], budgets=[10, 60], seeds=[0, 1], refurbish=[None, 0.5]
+    )
     steps = expand(spec)
     keys = [s.key for s in steps]
     assert len(keys) == len(set(keys))
@@ -55,6 +57,21 @@ def test_expansion_shares_data_and_ego_models() -> None:
     assert len(benches) == (4 + 16 + 1) * 3  # every model and the expert on three suites
     assert {s.tags["table"] for s in benches} == {"table1", "table3", "expert"}
     assert len(expand(PRESETS["paper"])) > len(expand(PRESETS["quick"])) > 0
+
+
+def test_town03_suites_bench_fine_tuned_models() -> None:
+    spec = AblationSpec(variants=["ego", "lbw"], budgets=[10, 30], suites=["nc-regular", "t3-ob"])
+    steps = expand(spec)
+    tuned = [s for s in steps if s.kind == StepKind.TRAIN and s.params.get("init")]
+    assert len(tuned) == 2 and all(
+        s.params["data"]["held_out"] and s.params["init"]["data"]["minutes"] == 30 for s in tuned
+    )
+    base_keys = {s.key for s in steps if s.kind == StepKind.TRAIN and not s.params.get("init")}
+    assert all(set(s.deps) & base_keys for s in tuned)
+    t2 = [s for s in steps if s.kind == StepKind.BENCH and s.tags["table"] == "table2"]
+    assert {s.tags["suite"] for s in t2} == {"t3-ob"} and {s.deps[0] for s in t2} == {s.key for s in tuned}
+    t1 = [s for s in steps if s.kind == StepKind.BENCH and s.tags["table"] == "table1"]
+    assert {s.tags["suite"] for s in t1} == {"nc-regular"} and len(t1) == 4
 
 
 def test_tiny_plan_runs_end_to_end_and_fills_the_tables(tmp_path, monkeypatch) -> None:

@@ -36,14 +36,17 @@ def test_route_sets_have_25_plannable_routes(town: str, route_set: str) -> None:
 
 
 def test_suite_rules() -> None:
-    assert set(SUITES) == {"nc-empty", "nc-regular", "nc-dense", "ob"}
-    for name in ("nc-empty", "nc-regular", "nc-dense"):
+    t3 = {"t3-nc-regular", "t3-nc-dense", "t3-ob"}
+    assert set(SUITES) == {"nc-empty", "nc-regular", "nc-dense", "ob"} | t3
+    for name in ("nc-empty", "nc-regular", "nc-dense", "t3-nc-regular", "t3-nc-dense"):
         s = get_suite(name)
-        assert s.end_on_collision and s.route_set == "nocrash"
+        assert s.end_on_collision and s.route_set == ("t3-nocrash" if name in t3 else "nocrash")
         assert s.timeout(360.0) == pytest.approx(360.0 / (5 / 3.6) + 20.0)
-    ob = get_suite("ob")
-    assert not ob.end_on_collision and ob.timeout(360.0) == pytest.approx(360.0 / (10 / 3.6) + 10.0)
-    assert len(suite_episodes(ob, "Town02")) == 50
+    for name in ("ob", "t3-ob"):
+        ob = get_suite(name)
+        assert not ob.end_on_collision and ob.timeout(360.0) == pytest.approx(360.0 / (10 / 3.6) + 10.0)
+        assert len(suite_episodes(ob, ob.default_town)) == 50
+    assert all(get_suite(n).default_town == "Town03" for n in t3)
 
 
 def test_unknown_suite_and_missing_routes() -> None:

@@ -24,6 +24,7 @@ from lbw.train.bc import (
     Variant,
     WatchedLoss,
     dataset_bev,
+    model_key,
     predict,
     refurbished_labels,
     train,
@@ -98,6 +99,22 @@ def test_refurbished_training_reuses_the_ego_model(data) -> None:
     assert ego.reused and result.meta["refurbish"]["ego_model"] == str(ego.path)
     assert result.meta["refurbish"]["mean_label_change_m"] > 0
     assert load_checkpoint(result.checkpoint).config.fusion == "late"
+
+
+def test_fine_tuning_starts_from_the_init_model(data) -> None:
+    base = train(FAST, data)
+    tuned_cfg = replace(FAST, epochs=1, init=base.path.name)
+    assert model_key(tuned_cfg, data, None) != model_key(FAST, data, None)
+    tuned = train(tuned_cfg, data)
+    assert not tuned.reused and tuned.path != base.path
+    # it starts where the base model ended, not where a fresh network starts
+    assert tuned.meta["loss_curve"][0] < 0.8 * base.meta["loss_curve"][0]
+    with pytest.raises(ValueError, match="no model 'nothing' to fine-tune from"):
+        train(replace(FAST, init="nothing"), data)
+    with pytest.raises(ValueError, match="another network"):
+        train(replace(FAST, variant=Variant.LBW_LATE, init=base.path.name), data)
+    with pytest.raises(ValueError, match="cannot start from an init model"):
+        TrainConfig(refurbish=0.5, init=base.path.name)
 
 
 def test_lav_loss_is_the_best_head_for_watched_vehicles() -> None:

@@ -2,8 +2,9 @@
 
 Routes are data files ``lbw/sim/towns/<Town>.routes.json`` (format ``lbw-routes`` version 1):
 25 start/goal pairs per route set, stored as world poses so they survive builder changes. The
-three NoCrash suites share the ``nocrash`` set (as in NoCrash); ``ob`` has its own. Each route runs
-under two traffic seeds, so a suite has 50 episodes.
+three NoCrash suites share the ``nocrash`` set (as in NoCrash); ``ob`` has its own; the Town03
+adaptation suites use ``t3-nocrash`` and ``t3-ob``, whose every route passes a held-out maneuver.
+Each route runs under two traffic seeds, so a suite has 50 episodes.
 """
 
 from __future__ import annotations
@@ -50,6 +51,10 @@ SUITES: dict[str, Suite] = {
         Suite("nc-regular", "nocrash", Traffic.REGULAR, True, 5 / 3.6, 20.0, "Town02"),
         Suite("nc-dense", "nocrash", Traffic.DENSE, True, 5 / 3.6, 20.0, "Town02"),
         Suite("ob", "ob", Traffic.REGULAR, False, 10 / 3.6, 10.0, "Town02"),
+        # Town03 adaptation: routes through held-out maneuvers (lbw.sim.maneuvers)
+        Suite("t3-nc-regular", "t3-nocrash", Traffic.REGULAR, True, 5 / 3.6, 20.0, "Town03"),
+        Suite("t3-nc-dense", "t3-nocrash", Traffic.DENSE, True, 5 / 3.6, 20.0, "Town03"),
+        Suite("t3-ob", "t3-ob", Traffic.REGULAR, False, 10 / 3.6, 10.0, "Town03"),
     ]
 }
 

@@ -13,13 +13,15 @@ starts afresh in many places covers the town's bends and junctions in both direc
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from lbw.artifacts import OMIT_DEFAULT
 from lbw.perception.detection import DetectionConfig, detect, perceive_lights
 from lbw.perception.lidar import LidarConfig, scan
 from lbw.perception.tracker import Tracker, TrackerConfig
+from lbw.sim.maneuvers import adaptation_split
 from lbw.sim.world import DT, Traffic, World, WorldConfig
 
 RESPAWN_JUMP = 3.0  # [m] a vehicle moving this far in one step was respawned
@@ -32,6 +34,8 @@ class DriveConfig:
     seed: int = 0
     traffic: Traffic = Traffic.DENSE
     relocate_every: float = 120.0  # [s] simulated; the ego restarts somewhere random (0 = never)
+    # the ego keeps off the town's held-out maneuvers (lbw.sim.maneuvers: Town03 adaptation data)
+    held_out: bool = field(default=False, metadata=OMIT_DEFAULT)
     lidar: LidarConfig = LidarConfig()
     detection: DetectionConfig = DetectionConfig()
     tracker: TrackerConfig = TrackerConfig()
@@ -96,6 +100,11 @@ def drive(
     world = World(town_world)  # no separate ego: vehicle 0 is one of the expert's cars
     if world.n < 1:
         raise ValueError(f"{cfg.town} with {cfg.traffic} traffic has no vehicle to drive")
+    if cfg.held_out:
+        held, allowed = adaptation_split(world.town.name)
+        if not held:
+            raise ValueError(f"{cfg.town} has no held-out maneuvers (only Town03 has an adaptation split)")
+        world.confine(0, allowed)
     rng = np.random.default_rng([cfg.seed, 17])
     tracker = Tracker(cfg.tracker)
     n_frames, n = cfg.frames, world.n

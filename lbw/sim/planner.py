@@ -61,8 +61,11 @@ class Route:
         return len(self.xy)
 
 
-def plan_lanes(town: Town, start: RouteAnchor, goal: RouteAnchor) -> list[int]:
-    """A* over lanes from ``start`` to ``goal``; returns the lane ids, start and goal included."""
+def plan_lanes(
+    town: Town, start: RouteAnchor, goal: RouteAnchor, allowed: frozenset[int] | None = None
+) -> list[int]:
+    """A* over lanes from ``start`` to ``goal`` (through ``allowed`` lanes only, when given);
+    returns the lane ids, start and goal included."""
     lanes = town.lanes
     if start.lane == goal.lane and goal.s >= start.s:
         return [start.lane]
@@ -76,6 +79,8 @@ def plan_lanes(town: Town, start: RouteAnchor, goal: RouteAnchor) -> list[int]:
         if cost > best.get(lane_id, math.inf):
             continue
         for nxt in lanes[lane_id].successors:
+            if allowed is not None and nxt not in allowed:
+                continue
             if nxt == goal.lane:
                 path = [nxt, lane_id]
                 while path[-1] != start.lane:

@@ -142,6 +142,7 @@ class World:
         self.lights = TrafficLights(self.town, config.lights, self.rng)
         self.light_states = self.lights.states()
         self._road_lanes = [lane.id for lane in self.town.lanes if lane.kind == LaneKind.ROAD]
+        self._confined: dict[int, frozenset[int]] = {}  # vehicle -> the only lanes its routes use
         self._lane_group = np.array([lane.light_group for lane in self.town.lanes], np.int64)
         if self.has_ego:
             assert ego_route is not None
@@ -171,9 +172,10 @@ class World:
         self.ego_prev_front = self._front(0) if self.has_ego else None
 
     # -- set-up ----------------------------------------------------------------------------------
-    def _spawn_slots(self) -> list[tuple[int, float]]:
+    def _spawn_slots(self, i: int | None = None) -> list[tuple[int, float]]:
         slots = []
-        for lid in self._road_lanes:
+        allowed = self._confined.get(i) if i is not None else None
+        for lid in self._road_lanes if allowed is None else [k for k in self._road_lanes if k in allowed]:
             lane = self.town.lanes[lid]
             for s in np.arange(6.0, lane.length - 6.0, SPAWN_SPACING):
                 slots.append((lid, float(s)))
@@ -209,19 +211,22 @@ class World:
 
     def _place(self, i: int, lane_id: int, s: float) -> None:
         lane = self.town.lanes[lane_id]
-        route = self._random_route(RouteAnchor(lane_id, s))
+        route = self._random_route(RouteAnchor(lane_id, s), allowed=self._confined.get(i))
         self.routes.set(i, route)
         self.pose[i] = (*lane.position(s), float(lane.heading_at(s)))
         self.speed[i] = 0.0
         self.stopped_for[i] = 0.0
 
-    def _random_route(self, start: RouteAnchor, min_length: float = 200.0) -> Route:
+    def _random_route(
+        self, start: RouteAnchor, min_length: float = 200.0, allowed: frozenset[int] | None = None
+    ) -> Route:
+        goals = self._road_lanes if allowed is None else [k for k in self._road_lanes if k in allowed]
         for _ in range(20):
-            goal_lane = int(self.rng.choice(self._road_lanes))
+            goal_lane = int(self.rng.choice(goals))
             lane = self.town.lanes[goal_lane]
             goal = RouteAnchor(goal_lane, lane.length)
             try:
-                lanes = plan_lanes(self.town, start, goal)
+                lanes = plan_lanes(self.town, start, goal, allowed)
             except NoRouteError:
                 continue
             route = build_route(self.town, lanes, start.s, None)
@@ -422,7 +427,8 @@ class World:
         for i in np.nonzero(remaining[bg] < EXTEND_BELOW)[0] + first:
             lane = int(self.routes.last_lane[i])
             try:
-                route = self._random_route(RouteAnchor(lane, self.town.lanes[lane].length), 150.0)
+                start = RouteAnchor(lane, self.town.lanes[lane].length)
+                route = self._random_route(start, 150.0, self._confined.get(int(i)))
             except NoRouteError:
                 continue
             self.routes.extend(int(i), route)
@@ -451,7 +457,7 @@ class World:
         """Move background vehicle ``i`` to a random free spot away from the ego, on a new random
         route (how deadlocks resolve, and how a collection drive visits the whole town). False
         when no spot is free."""
-        slots = self._spawn_slots()
+        slots = self._spawn_slots(i)
         for k in self.rng.permutation(len(slots)):
             lid, s = slots[k]
             xy = self.town.lanes[lid].position(s)
@@ -462,6 +468,13 @@ class World:
                 self.respawns += 1
                 return True
         return False
+
+    def confine(self, i: int, lanes: frozenset[int]) -> None:
+        """From now on background vehicle ``i`` drives only on ``lanes`` (a strongly connected set,
+        so its routes can always go on); it is moved to a free spot on them at once."""
+        self._confined[i] = lanes
+        if not self.respawn(i):
+            raise ValueError(f"no free spot on the {len(lanes)} lanes vehicle {i} is confined to")
 
     # -- queries ---------------------------------------------------------------------------------
     def identify(self, shape: pymunk.Shape) -> tuple[str, int]:

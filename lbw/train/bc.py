@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from lbw.artifacts import code_version, config_dict, config_hash, runs_dir
+from lbw.artifacts import OMIT_DEFAULT, code_version, config_dict, config_hash, runs_dir
 from lbw.bev.render import BevConfig
 from lbw.data.collect import CollectConfig
 from lbw.data.drive import DriveConfig
@@ -84,8 +84,12 @@ class TrainConfig:
     speed_input: bool = False  # ModelConfig.speed_input
     keep_stopped: float = 0.2  # fraction of standing-and-staying samples drawn per epoch
     augment: AugmentConfig = field(default_factory=AugmentConfig)
+    # fine-tuning: the key of the model (runs/models/<key>) whose weights training starts from
+    init: str | None = field(default=None, metadata=OMIT_DEFAULT)
 
     def __post_init__(self) -> None:
+        if self.init is not None and self.refurbish is not None:
+            raise ValueError("refurbishment trains from scratch; it cannot start from an init model")
         if self.refurbish is not None and not 0.0 <= self.refurbish <= 1.0:
             raise ValueError(f"refurbish beta must be in [0, 1], got {self.refurbish}")
         if self.refurbish is not None and self.variant == Variant.EGO:
@@ -251,7 +255,7 @@ def train(
         progress = lambda f, m: report(0.32 + 0.68 * f, m)  # noqa: E731
     val_set = BevDataset(val, Source.EGO, augment=None, bev=bev) if val is not None else None
     torch.manual_seed(cfg.seed)
-    model = WaypointNet(cfg.model_config(bev)).to(dev)
+    model = _initial_model(cfg, bev).to(dev)
     model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     fit = _fit(model, dataset, cfg, dev, val_set, progress)
     val_metrics = evaluate(model, val_set, dev) if val_set is not None else None
@@ -276,6 +280,20 @@ def train(
     _write_model(path, model, bev, meta)
     report(1.0, "done")
     return TrainResult(path, meta, reused=False)
+
+
+def _initial_model(cfg: TrainConfig, bev: BevConfig) -> WaypointNet:
+    """A fresh network, or the ``init`` model's weights when fine-tuning."""
+    model = WaypointNet(cfg.model_config(bev))
+    if cfg.init is None:
+        return model
+    path = model_dir(cfg.init) / MODEL_FILE
+    if not path.is_file():
+        raise ValueError(f"no model {cfg.init!r} to fine-tune from (expected {path})")
+    start = load_checkpoint(path)
+    if start.config != model.config or start.bev != bev:
+        raise ValueError(f"model {cfg.init} has another network or BEV than {cfg.variant} on this data")
+    return start.model
 
 
 def _refurbish(
