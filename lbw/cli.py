@@ -176,6 +176,12 @@ def collect_cmd(
     minutes: Annotated[float, typer.Option(help="Simulated minutes of driving")] = 10.0,
     seed: Annotated[int, typer.Option(help="World, traffic and sensor-noise seed")] = 0,
     traffic: Annotated[str, typer.Option(help="empty | regular | dense")] = "dense",
+    record: Annotated[
+        bool, typer.Option("--record", help="Also record the drive's first minute to <dataset>/drive.rrd")
+    ] = False,
+    record_ego_model: Annotated[
+        Path | None, typer.Option(help="With --record: an ego model whose refurbished waypoints are recorded")
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Drive the expert ego for M simulated minutes and store its ego and LbW samples in
@@ -198,7 +204,39 @@ def collect_cmd(
         result = collect(
             cfg, on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m)
         )
-    _emit(result.summary(), as_json)
+        summary = result.summary()
+        if record:
+            summary |= _record_drive(result.path, record_ego_model, bar)
+    _emit(summary, as_json)
+
+
+def _record_drive(dataset: Path, ego_model: Path | None, bar: Progress) -> dict:
+    """Record a sample of the collected drive next to it; its size and size per minute."""
+    from lbw.data.store import read_dataset
+    from lbw.model.checkpoint import CheckpointError
+    from lbw.record.dataset import record_drive
+    from lbw.record.verify import read_recording
+    from lbw.sim.world import DT
+
+    task = bar.add_task("recording", total=1000)
+    start = time.perf_counter()
+    try:
+        path = record_drive(
+            read_dataset(dataset),
+            dataset / "drive.rrd",
+            ego_model=ego_model,
+            on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m),
+        )
+    except (CheckpointError, ValueError) as exc:
+        _fail(str(exc))
+    info = read_recording(path)
+    frames = info.entities["/ego/bev"].rows
+    return {
+        "recording": str(path),
+        "recording_bytes": info.bytes,
+        "recording_mb_per_min": round(info.bytes / 1e6 / max(frames * DT / 60.0, 1e-9), 3),
+        "recording_wall_s": round(time.perf_counter() - start, 2),
+    }
 
 
 def _dataset_arg(value: str):
@@ -308,6 +346,9 @@ def bench_cmd(
     threads: Annotated[
         int | None, typer.Option(help="Torch threads (1 when other jobs share the cores)")
     ] = None,
+    record: Annotated[
+        bool, typer.Option("--record", help="Write one Rerun .rrd per episode (lbw view FILE)")
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Drive a suite's episodes with a trained model (or the expert) as the ego."""
@@ -331,11 +372,21 @@ def bench_cmd(
         policy = ExpertPolicy() if model == "expert" else LearnedAgent(model)
     except CheckpointError as exc:
         _fail(str(exc))
+    record_dir = _bench_record_dir(model, suite) if record else None
     start = time.perf_counter()
     with _progress() as bar:
         task = bar.add_task(f"bench {policy.name} {suite} {town_name}", total=len(specs))
-        results = run_episodes(specs, policy, batch=batch, seed=seed, on_result=lambda r: bar.advance(task))
+        results = run_episodes(
+            specs,
+            policy,
+            batch=batch,
+            seed=seed,
+            on_result=lambda r: bar.advance(task),
+            record_dir=record_dir,
+        )
     summary = summarize(results)
+    if record_dir is not None:
+        summary["recordings"] = str(record_dir)
     _emit(
         {
             "suite": suite,
@@ -351,6 +402,15 @@ def bench_cmd(
         },
         as_json,
     )
+
+
+def _bench_record_dir(model: str, suite: str) -> Path:
+    """runs/bench/recordings/<model>-<suite>/ (<model>: 'expert' or the model folder's name)."""
+    from lbw.artifacts import runs_dir
+
+    path = Path(model)
+    name = "expert" if model == "expert" else (path.parent.name if path.suffix == ".pt" else path.name)
+    return runs_dir() / "bench" / "recordings" / f"{name}-{suite}"
 
 
 @app.command("figure")
@@ -399,6 +459,44 @@ def figure(
     draw_agents(img, cv, world.pose, vp.length, vp.width, pedestrians=world.peds.xy)
     path = save_png(img, out)
     err.print(f"wrote {path}")
+
+
+@app.command("view")
+def view(
+    file: Annotated[Path, typer.Argument(help="A Rerun recording (.rrd)")],
+    port: Annotated[int, typer.Option(help="Port of the web viewer (0: any free port)")] = 9090,
+    no_browser: Annotated[bool, typer.Option("--no-browser", help="Print the URL, open no browser")] = False,
+    web: Annotated[bool, typer.Option("--web", help="The web viewer even where a display exists")] = False,
+) -> None:
+    """Open a recording: the native Rerun viewer where there is a display, otherwise the web
+    viewer from the rerun wheel served on 127.0.0.1 (Ctrl-C stops it)."""
+    from lbw.record.verify import RecordingError, check_recording
+    from lbw.record.viewer import RecordingServer, ViewerError, has_display, open_native
+
+    try:
+        check_recording(file)
+    except RecordingError as exc:
+        _fail(str(exc))
+    try:
+        if has_display() and not web:
+            raise typer.Exit(open_native(file))
+        err.print("preparing the web viewer (extracted once per rerun version)")
+        server = RecordingServer({file.name: file.resolve()}, port=port)
+    except ViewerError as exc:
+        _fail(str(exc))
+    url = server.url()
+    print(url, flush=True)
+    if not no_browser:
+        import webbrowser
+
+        webbrowser.open(url)
+    err.print(f"serving {file} on {server.origin} (Ctrl-C to stop)")
+    try:
+        server.httpd.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.httpd.server_close()
 
 
 def main() -> None:  # pragma: no cover

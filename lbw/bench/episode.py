@@ -6,6 +6,7 @@ import enum
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,6 +41,7 @@ class EpisodeResult:
     red_lights: int = 0
     off_road_steps: int = 0
     opposite_lane_steps: int = 0
+    recording: str | None = None  # the episode's .rrd when recorded
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -129,31 +131,50 @@ def run_episodes(
     seed: int = 0,
     max_seconds: float | None = None,
     on_result: Callable[[EpisodeResult], None] | None = None,
+    record_dir: Path | None = None,
 ) -> list[EpisodeResult]:
     """Run ``specs`` with ``policy`` driving the ego (default: the expert), ``batch`` episodes
     stepping together so the policy acts on all of them at once. ``seed`` varies the policy's
     own randomness (its perception noise); the traffic is fixed by each episode. Results come
-    back in ``specs`` order; ``on_result`` sees each as it finishes."""
+    back in ``specs`` order; ``on_result`` sees each as it finishes. With ``record_dir`` each
+    episode is recorded to ``<record_dir>/<episode id>.rrd`` (:mod:`lbw.record`); without it
+    nothing of the recorder is imported or run."""
     policy = policy or ExpertPolicy()
     pending = list(enumerate(specs))[::-1]
     active: list[tuple[int, EpisodeRun, Any]] = []
     results: dict[int, EpisodeResult] = {}
+    recorders: dict[int, Any] = {}
     while pending or active:
         while pending and len(active) < batch:
             i, spec = pending.pop()
             run = EpisodeRun(spec, max_seconds=max_seconds)
             active.append((i, run, policy.start(run.world, run.seed + 1_000_000 * seed)))
+            if record_dir is not None:
+                recorders[i] = _recorder(Path(record_dir), run, policy)
         controls = policy.act([r.world for _, r, _ in active], [s for _, _, s in active])
         still = []
         for (i, run, state), control in zip(active, controls, strict=True):
+            if recorders and not run.done:
+                recorders[i].log_step(run.world, state, control)
             if run.done or run.step(control):
                 results[i] = run.result()
+                if recorders:
+                    recorder = recorders.pop(i)
+                    path = recorder.close(run.world, f"{run.outcome}: {run.reason}")
+                    results[i].recording = str(path)
                 if on_result is not None:
                     on_result(results[i])
             else:
                 still.append((i, run, state))
         active = still
     return [results[i] for i in range(len(specs))]
+
+
+def _recorder(record_dir: Path, run: EpisodeRun, policy: Policy) -> Any:
+    from lbw.record.episode import EpisodeRecorder
+
+    path = record_dir / f"{run.spec.id}.rrd"
+    return EpisodeRecorder(path, run.spec.id, run.world, run.route.xy, getattr(policy, "bev", None))
 
 
 def run_episode(
