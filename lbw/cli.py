@@ -176,6 +176,12 @@ def collect_cmd(
     minutes: Annotated[float, typer.Option(help="Simulated minutes of driving")] = 10.0,
     seed: Annotated[int, typer.Option(help="World, traffic and sensor-noise seed")] = 0,
     traffic: Annotated[str, typer.Option(help="empty | regular | dense")] = "dense",
+    record: Annotated[
+        bool, typer.Option("--record", help="Also record the drive's first minute to <dataset>/drive.rrd")
+    ] = False,
+    record_ego_model: Annotated[
+        Path | None, typer.Option(help="With --record: an ego model whose refurbished waypoints are recorded")
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Drive the expert ego for M simulated minutes and store its ego and LbW samples in
@@ -198,7 +204,39 @@ def collect_cmd(
         result = collect(
             cfg, on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m)
         )
-    _emit(result.summary(), as_json)
+        summary = result.summary()
+        if record:
+            summary |= _record_drive(result.path, record_ego_model, bar)
+    _emit(summary, as_json)
+
+
+def _record_drive(dataset: Path, ego_model: Path | None, bar: Progress) -> dict:
+    """Record a sample of the collected drive next to it; its size and size per minute."""
+    from lbw.data.store import read_dataset
+    from lbw.model.checkpoint import CheckpointError
+    from lbw.record.dataset import record_drive
+    from lbw.record.verify import read_recording
+    from lbw.sim.world import DT
+
+    task = bar.add_task("recording", total=1000)
+    start = time.perf_counter()
+    try:
+        path = record_drive(
+            read_dataset(dataset),
+            dataset / "drive.rrd",
+            ego_model=ego_model,
+            on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m),
+        )
+    except (CheckpointError, ValueError) as exc:
+        _fail(str(exc))
+    info = read_recording(path)
+    frames = info.entities["/ego/bev"].rows
+    return {
+        "recording": str(path),
+        "recording_bytes": info.bytes,
+        "recording_mb_per_min": round(info.bytes / 1e6 / max(frames * DT / 60.0, 1e-9), 3),
+        "recording_wall_s": round(time.perf_counter() - start, 2),
+    }
 
 
 def _dataset_arg(value: str):
@@ -306,7 +344,9 @@ def bench_cmd(
     episodes: Annotated[int | None, typer.Option(help="Run only the first N episodes")] = None,
     workers: Annotated[int, typer.Option(help="Worker processes (one torch thread each)")] = 2,
     batch: Annotated[int, typer.Option(help="Episodes a worker steps together (one model call)")] = 8,
-    record: Annotated[bool, typer.Option(help="Write a Rerun .rrd per episode (reruns them)")] = False,
+    record: Annotated[
+        bool, typer.Option("--record", help="Write one Rerun .rrd per episode (reruns them; lbw view FILE)")
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Drive a suite's episodes with a trained model (or the expert) as the ego; finished
@@ -442,6 +482,44 @@ def figure(
     draw_agents(img, cv, world.pose, vp.length, vp.width, pedestrians=world.peds.xy)
     path = save_png(img, out)
     err.print(f"wrote {path}")
+
+
+@app.command("view")
+def view(
+    file: Annotated[Path, typer.Argument(help="A Rerun recording (.rrd)")],
+    port: Annotated[int, typer.Option(help="Port of the web viewer (0: any free port)")] = 9090,
+    no_browser: Annotated[bool, typer.Option("--no-browser", help="Print the URL, open no browser")] = False,
+    web: Annotated[bool, typer.Option("--web", help="The web viewer even where a display exists")] = False,
+) -> None:
+    """Open a recording: the native Rerun viewer where there is a display, otherwise the web
+    viewer from the rerun wheel served on 127.0.0.1 (Ctrl-C stops it)."""
+    from lbw.record.verify import RecordingError, check_recording
+    from lbw.record.viewer import RecordingServer, ViewerError, has_display, open_native
+
+    try:
+        check_recording(file)
+    except RecordingError as exc:
+        _fail(str(exc))
+    try:
+        if has_display() and not web:
+            raise typer.Exit(open_native(file))
+        err.print("preparing the web viewer (extracted once per rerun version)")
+        server = RecordingServer({file.name: file.resolve()}, port=port)
+    except ViewerError as exc:
+        _fail(str(exc))
+    url = server.url()
+    print(url, flush=True)
+    if not no_browser:
+        import webbrowser
+
+        webbrowser.open(url)
+    err.print(f"serving {file} on {server.origin} (Ctrl-C to stop)")
+    try:
+        server.httpd.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.httpd.server_close()
 
 
 def main() -> None:  # pragma: no cover
