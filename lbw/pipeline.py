@@ -341,6 +341,9 @@ def run_step(kind: str, params: dict[str, Any], on_progress: Progress | None = N
     return {**result.summary(), "episode_results": [r.to_json() for r in result.episodes]}
 
 
+_PRIORITY = {StepKind.COLLECT: 0, StepKind.TRAIN: 1, StepKind.BENCH: 2}
+
+
 def _worker_init(threads: int) -> None:
     import torch
 
@@ -366,6 +369,7 @@ def run_plan(
     ) as pool:
         while waiting or running:
             ready = [s for s in waiting if all(d in results for d in s.deps)]
+            ready.sort(key=lambda s: _PRIORITY[s.kind])  # trains first: they are the critical path
             for s in ready[: max(0, workers - len(running))]:
                 waiting.remove(s)
                 report(s, "started", None)
