@@ -1,0 +1,63 @@
+"""Dependencies of the routes: the session of a request and the token check."""
+
+from __future__ import annotations
+
+import secrets
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, Header, HTTPException, Request, status
+from sqlalchemy import Engine
+from sqlmodel import Session
+
+from backend.core.config import Settings
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_engine(request: Request) -> Engine:
+    return request.app.state.engine
+
+
+def get_session(engine: Annotated[Engine, Depends(get_engine)]) -> Iterator[Session]:
+    """A read session; a route that writes uses ``WriteSessionDep`` and commits once at its end."""
+    with Session(engine, expire_on_commit=False) as session:
+        yield session
+
+
+def get_write_session(engine: Annotated[Engine, Depends(get_engine)]) -> Iterator[Session]:
+    """One write transaction per request (``BEGIN IMMEDIATE``): what the route does not commit,
+    for example because it raised, is rolled back."""
+    with Session(engine.execution_options(sqlite_immediate=True), expire_on_commit=False) as session:
+        yield session
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+SessionDep = Annotated[Session, Depends(get_session)]
+WriteSessionDep = Annotated[Session, Depends(get_write_session)]
+
+
+def require_token(
+    settings: SettingsDep,
+    authorization: Annotated[str | None, Header()] = None,
+    x_api_token: Annotated[str | None, Header()] = None,
+) -> None:
+    """With ``LBW_API_TOKEN`` set, a mutating route needs ``Authorization: Bearer <token>`` (or
+    ``X-API-Token: <token>``)."""
+    expected = settings.token()
+    if expected is None:
+        return
+    given = x_api_token
+    if authorization and authorization.lower().startswith("bearer "):
+        given = authorization[7:].strip()
+    if given is None or not secrets.compare_digest(given.encode(), expected.encode()):
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            "this route needs the API token (Authorization: Bearer ...)",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+
+
+TokenDep = Depends(require_token)

@@ -1,0 +1,9 @@
+"""All routers under one ``/api`` router."""
+
+from fastapi import APIRouter
+
+from backend.api.routes import ablations, artifacts, episodes, health, jobs, results
+
+api_router = APIRouter()
+for module in (ablations, jobs, results, episodes, artifacts, health):
+    api_router.include_router(module.router)

@@ -1,0 +1,43 @@
+"""``/api/ablations``: submit a spec or a preset; it becomes jobs with dependencies."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, status
+from sqlmodel import Session, col, select
+
+from backend import crud
+from backend.api.deps import SessionDep, SettingsDep, TokenDep, WriteSessionDep
+from backend.models import Ablation, AblationCreate, AblationPublic, Job
+
+router = APIRouter(prefix="/ablations", tags=["ablations"])
+
+
+def _public(session: Session, ablation: Ablation) -> AblationPublic:
+    jobs = list(session.exec(select(Job).where(Job.ablation_id == ablation.id).order_by(col(Job.id))).all())
+    public = crud.job_public(session, jobs)
+    parent = next(j for j in public if j.id == ablation.job_id)
+    steps = [j for j in public if j.id != ablation.job_id]
+    return AblationPublic.model_validate(ablation, update={"job": parent, "jobs": steps})
+
+
+@router.post("", status_code=status.HTTP_202_ACCEPTED, dependencies=[TokenDep])
+def create_ablation(body: AblationCreate, session: WriteSessionDep, settings: SettingsDep) -> AblationPublic:
+    """Queue an ablation: its steps become jobs (steps that already succeeded are not rerun); the
+    ablation's own job finishes when they do, with the paper's tables as its result."""
+    ablation = crud.submit_ablation(
+        session, body.resolved(), preset=body.preset, name=body.name, max_attempts=settings.max_attempts
+    )
+    public = _public(session, ablation)
+    session.commit()
+    return public
+
+
+@router.get("")
+def list_ablations(session: SessionDep, limit: int = 50, offset: int = 0) -> list[AblationPublic]:
+    rows = session.exec(select(Ablation).order_by(col(Ablation.id).desc()).offset(offset).limit(limit)).all()
+    return [_public(session, a) for a in rows]
+
+
+@router.get("/{ablation_id}")
+def get_ablation(ablation_id: int, session: SessionDep) -> AblationPublic:
+    return _public(session, crud.get_ablation(session, ablation_id))

@@ -1,0 +1,31 @@
+"""``/api/artifacts/{path}``: downloads (recordings, checkpoints, meta.json) from runs/ only."""
+
+from __future__ import annotations
+
+from pathlib import Path, PurePosixPath
+
+from fastapi import APIRouter
+from fastapi.responses import FileResponse
+
+from backend.api.deps import SettingsDep
+from backend.errors import NotFound
+
+router = APIRouter(prefix="/artifacts", tags=["artifacts"])
+
+
+def confined(root: Path, rel: str) -> Path:
+    """The file ``rel`` names under ``root``; ``NotFound`` for anything else: absolute paths,
+    ``..`` parts, backslashes, NUL, symlinks that lead out, folders, the database files."""
+    pure = PurePosixPath(rel)
+    if not rel or "\x00" in rel or "\\" in rel or pure.is_absolute() or ".." in pure.parts:
+        raise NotFound("artifact", rel)
+    base = root.resolve()
+    path = (base / pure).resolve()
+    if not path.is_relative_to(base) or not path.is_file() or path.name.startswith("lbw.db"):
+        raise NotFound("artifact", rel)
+    return path
+
+
+@router.get("/{path:path}")
+def download(path: str, settings: SettingsDep) -> FileResponse:
+    return FileResponse(confined(settings.runs_dir, path))

@@ -1,0 +1,39 @@
+"""``/api/episodes``: the episodes behind one bench result, with their recordings."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import APIRouter
+from sqlmodel import col, select
+
+from backend.api.deps import SessionDep, SettingsDep
+from backend.errors import NotFound
+from backend.models import BenchResult, Episode, EpisodePublic, EpisodesPublic
+
+router = APIRouter(prefix="/episodes", tags=["episodes"])
+
+
+def recording_url(runs_dir: Path, recording: str | None) -> str | None:
+    if not recording:
+        return None
+    path = Path(recording)
+    try:
+        rel = path.resolve().relative_to(runs_dir.resolve())
+    except ValueError:
+        return None
+    return f"/api/artifacts/{rel.as_posix()}"
+
+
+@router.get("")
+def list_episodes(result: int, session: SessionDep, settings: SettingsDep) -> EpisodesPublic:
+    if session.get(BenchResult, result) is None:
+        raise NotFound("result", result)
+    rows = session.exec(select(Episode).where(Episode.result_id == result).order_by(col(Episode.id))).all()
+    data = [
+        EpisodePublic.model_validate(
+            e, update={"recording_url": recording_url(settings.runs_dir, e.recording)}
+        )
+        for e in rows
+    ]
+    return EpisodesPublic(data=data, count=len(data))

@@ -1,0 +1,63 @@
+"""``/api/jobs``: the queue, one job, its log, cancelling."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+from fastapi.responses import PlainTextResponse
+
+from backend import crud, queue
+from backend.api.deps import SessionDep, SettingsDep, TokenDep, WriteSessionDep
+from backend.models import JobKind, JobPublic, JobsPublic, JobStatus
+
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+
+LOG_CHUNK = 1 << 20
+"""The most log bytes one request returns [bytes]."""
+
+
+@router.get("")
+def list_jobs(
+    session: SessionDep,
+    status: JobStatus | None = None,
+    kind: JobKind | None = None,
+    ablation: int | None = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 200,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> JobsPublic:
+    jobs, total = crud.list_jobs(
+        session, status=status, kind=kind, ablation=ablation, limit=limit, offset=offset
+    )
+    return JobsPublic(data=crud.job_public(session, jobs), count=total)
+
+
+@router.get("/{job_id}")
+def get_job(job_id: int, session: SessionDep) -> JobPublic:
+    return crud.job_public(session, [queue.get(session, job_id)])[0]
+
+
+@router.get("/{job_id}/log", response_class=PlainTextResponse)
+def get_log(
+    job_id: int, session: SessionDep, settings: SettingsDep, offset: Annotated[int, Query(ge=0)] = 0
+) -> PlainTextResponse:
+    """The job's log from byte ``offset`` (the worker's lines, then the step's own output); the
+    ``X-Log-Size`` header gives the offset to ask for next."""
+    queue.get(session, job_id)
+    path = settings.logs_dir / f"{job_id}.log"
+    if not path.is_file():
+        return PlainTextResponse("", headers={"X-Log-Size": "0"})
+    with open(path, "rb") as f:
+        f.seek(offset)
+        data = f.read(LOG_CHUNK)
+    return PlainTextResponse(data.decode(errors="replace"), headers={"X-Log-Size": str(offset + len(data))})
+
+
+@router.post("/{job_id}/cancel", dependencies=[TokenDep])
+def cancel_job(job_id: int, session: WriteSessionDep) -> JobPublic:
+    """Cancel a job: a queued one at once; a running one's process is killed by its worker within
+    a heartbeat, and then it says ``cancelled``. An ablation cancels its unfinished steps."""
+    job = crud.cancel_job(session, job_id)
+    public = crud.job_public(session, [job])[0]
+    session.commit()
+    return public

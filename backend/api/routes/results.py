@@ -1,0 +1,61 @@
+"""``/api/results``: bench results as the paper's grouped table, and single runs."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from backend import crud
+from backend.api.deps import SessionDep
+from backend.errors import InvalidRequest, NotFound
+from backend.models import BenchResult, BenchResultPublic, ResultsPublic
+
+router = APIRouter(prefix="/results", tags=["results"])
+
+
+def _beta(value: str | None) -> tuple[float | None, bool]:
+    if value is None:
+        return None, False
+    if value.lower() in ("none", "null"):
+        return None, True
+    try:
+        return float(value), False
+    except ValueError:
+        raise InvalidRequest("refurbish", f"expected a number or 'none', got {value!r}") from None
+
+
+@router.get("")
+def results_table(
+    session: SessionDep,
+    variant: str | None = None,
+    budget: float | None = None,
+    seed: int | None = None,
+    suite: str | None = None,
+    refurbish: str | None = None,
+    wp_noise: float | None = None,
+    table: str | None = None,
+    ablation: int | None = None,
+) -> ResultsPublic:
+    """Cells of variant x budget x suite (and Table 3's refurbish x wp_noise): mean and sample std
+    of the success rate over the runs (seeds) behind the cell, with the runs. ``refurbish=none``
+    keeps the rows without refurbishment."""
+    beta, no_beta = _beta(refurbish)
+    filters = crud.ResultFilter(
+        variant=variant,
+        budget=budget,
+        seed=seed,
+        suite=suite,
+        refurbish=beta,
+        no_refurbish=no_beta,
+        wp_noise=wp_noise,
+        table=table,
+        ablation=ablation,
+    )
+    return crud.results_table(session, filters)
+
+
+@router.get("/{result_id}")
+def get_result(result_id: int, session: SessionDep) -> BenchResultPublic:
+    row = session.get(BenchResult, result_id)
+    if row is None:
+        raise NotFound("result", result_id)
+    return BenchResultPublic.model_validate(row)

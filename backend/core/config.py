@@ -1,0 +1,62 @@
+"""Settings of the service, in one pydantic-settings object read from ``LBW_*`` variables."""
+
+from __future__ import annotations
+
+import os
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, SecretStr, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Everything the API and the workers are configured with (environment ``LBW_<NAME>``)."""
+
+    model_config = SettingsConfigDict(env_prefix="LBW_", extra="ignore")
+
+    runs_dir: Path = Path("runs")
+    """Artifacts, logs and (by default) the database; the same variable the pipeline reads."""
+    database_url: str = ""
+    """SQLAlchemy URL; empty means ``sqlite:///<runs_dir>/lbw.db``."""
+    executor: Literal["local", "ray"] = "local"
+    ray_address: str | None = None
+    """A running Ray cluster (``ray://host:10001`` or ``auto``); unset starts a local Ray instance."""
+    api_token: SecretStr | None = None
+    """When set, mutating routes need ``Authorization: Bearer <token>``."""
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=1, le=65535)
+    workers: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=0)
+    """Jobs run at once (worker processes for ``local``, task slots for ``ray``); 0: API only."""
+    heartbeat_s: float = Field(1.0, gt=0)
+    """How often a worker stamps its running job [s] (and looks for a cancel request)."""
+    stale_after_s: float = Field(15.0, gt=0)
+    """A running job whose heartbeat is older than this [s] lost its worker."""
+    max_attempts: int = Field(3, ge=1)
+    """Claims of one job before a lost worker fails it instead of re-queueing it."""
+    poll_s: float = Field(0.5, gt=0)
+    """How often an idle worker asks the queue for work [s]."""
+    job_threads: int = Field(1, ge=1)
+    """Torch threads of each job process (the workers already use every core)."""
+
+    @model_validator(mode="after")
+    def _default_database(self) -> Settings:
+        if not self.database_url:
+            self.database_url = f"sqlite:///{self.runs_dir / 'lbw.db'}"
+        if self.stale_after_s <= 2 * self.heartbeat_s:
+            raise ValueError("stale_after_s must be more than twice heartbeat_s")
+        return self
+
+    @property
+    def logs_dir(self) -> Path:
+        return self.runs_dir / "logs"
+
+    def token(self) -> str | None:
+        return self.api_token.get_secret_value() if self.api_token else None
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The settings of this process, read once from the environment."""
+    return Settings()

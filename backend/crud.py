@@ -1,0 +1,359 @@
+"""What the service records, on top of the queue: ablations expanded into jobs, the artifacts of
+finished steps (datasets, models, bench results and their episodes), and the results table.
+
+Each function runs in the caller's transaction. Finished steps are recorded by step key, once:
+a second job of the same step (another ablation, a retry after a lost worker) adds no row.
+"""
+
+from __future__ import annotations
+
+import logging
+import statistics
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import Any
+
+from sqlmodel import Session, col, select
+
+from backend import queue
+from backend.errors import NotFound
+from backend.models import (
+    TERMINAL,
+    Ablation,
+    BenchResult,
+    BenchResultPublic,
+    Dataset,
+    Episode,
+    Job,
+    JobKind,
+    JobPublic,
+    JobStatus,
+    Model,
+    ResultCell,
+    ResultsPublic,
+    utcnow,
+)
+from lbw import pipeline
+
+log = logging.getLogger(__name__)
+
+EPISODE_FIELDS = (
+    "episode",
+    "route",
+    "traffic_seed",
+    "outcome",
+    "reason",
+    "route_completion",
+    "km_driven",
+    "collisions",
+    "red_lights",
+    "recording",
+)
+RESULT_FIELDS = (
+    "success_rate",
+    "collision_rate",
+    "timeout_rate",
+    "route_completion",
+    "km_driven",
+    "red_lights",
+    "wall_s",
+    "path",
+    "model",
+)
+
+
+# --- jobs as the API shows them ---------------------------------------------------------------
+
+
+def job_public(session: Session, jobs: list[Job]) -> list[JobPublic]:
+    deps = queue.deps_of(session, [j.id for j in jobs if j.id is not None])
+    return [JobPublic.model_validate(j, update={"deps": deps.get(j.id, [])}) for j in jobs]
+
+
+def list_jobs(
+    session: Session,
+    *,
+    status: JobStatus | None = None,
+    kind: JobKind | None = None,
+    ablation: int | None = None,
+    limit: int = 100,
+    offset: int = 0,
+) -> tuple[list[Job], int]:
+    query = select(Job)
+    if status is not None:
+        query = query.where(Job.status == status)
+    if kind is not None:
+        query = query.where(Job.kind == kind)
+    if ablation is not None:
+        query = query.where(Job.ablation_id == ablation)
+    total = len(session.exec(query.with_only_columns(col(Job.id))).all())
+    return list(session.exec(query.order_by(col(Job.id)).offset(offset).limit(limit)).all()), total
+
+
+# --- ablations --------------------------------------------------------------------------------
+
+
+def submit_ablation(
+    session: Session,
+    spec: pipeline.AblationSpec,
+    *,
+    preset: str | None = None,
+    name: str = "",
+    max_attempts: int = 3,
+) -> Ablation:
+    """Record an ablation and its steps as jobs with dependencies. A step that already succeeded
+    in an earlier job is recorded as succeeded (cached) and not rerun."""
+    steps = pipeline.expand(spec)
+    dumped = spec.model_dump(mode="json")
+    label = name or (f"preset {preset}" if preset else f"ablation of {len(steps)} steps")
+    parent = queue.enqueue(
+        session, kind=JobKind.ABLATION, params={"spec": dumped}, label=label, status=JobStatus.RUNNING
+    )
+    parent.started_at, parent.message = utcnow(), f"0/{len(steps)} steps finished"
+    ablation = Ablation(name=name, preset=preset, spec=dumped, job_id=parent.id)
+    session.add(ablation)
+    session.flush()
+    parent.ablation_id = ablation.id
+    ids: dict[str, int] = {}
+    for step in steps:
+        job = queue.enqueue(
+            session,
+            kind=JobKind(str(step.kind)),
+            key=step.key,
+            label=step.label,
+            params=step.params,
+            tags=step.tags,
+            deps=[ids[d] for d in step.deps],
+            ablation_id=ablation.id,
+            max_attempts=max_attempts,
+        )
+        ids[step.key] = job.id
+        cached = queue.find_succeeded(session, step.key)
+        if cached is not None:
+            job.status, job.result, job.progress = JobStatus.SUCCEEDED, cached.result, 1.0
+            job.message, job.finished_at = f"cached: same step as job {cached.id}", utcnow()
+    settle_ablation(session, ablation.id)
+    log.info(
+        "ablation %s: %s steps (%s cached)",
+        ablation.id,
+        len(steps),
+        sum(1 for i in ids.values() if session.get(Job, i).status == JobStatus.SUCCEEDED),
+    )
+    return ablation
+
+
+def get_ablation(session: Session, ablation_id: int) -> Ablation:
+    ablation = session.get(Ablation, ablation_id)
+    if ablation is None:
+        raise NotFound("ablation", ablation_id)
+    return ablation
+
+
+def settle_ablation(session: Session, ablation_id: int | None) -> None:
+    """Bring an ablation's own job up to date with its steps: progress while they run; succeeded
+    (with the paper's tables) or failed (naming the failed steps) once all have finished."""
+    if ablation_id is None:
+        return
+    ablation = get_ablation(session, ablation_id)
+    parent = session.get(Job, ablation.job_id)
+    if parent is None or parent.status in TERMINAL:
+        return
+    steps = session.exec(
+        select(Job).where(Job.ablation_id == ablation_id, Job.kind != JobKind.ABLATION).order_by(col(Job.id))
+    ).all()
+    done = [j for j in steps if j.status in TERMINAL]
+    parent.progress = len(done) / len(steps) if steps else 1.0
+    parent.message = f"{len(done)}/{len(steps)} steps finished"
+    if len(done) < len(steps):
+        return
+    bad = [j for j in steps if j.status != JobStatus.SUCCEEDED]
+    parent.finished_at = utcnow()
+    if bad:
+        first = "; ".join(f"job {j.id} ({j.label}) {j.status}: {j.error}" for j in bad[:3])
+        parent.status = JobStatus.FAILED
+        parent.error = f"{len(bad)} of {len(steps)} steps did not succeed: {first}"
+        parent.message = parent.error[:500]
+    else:
+        parent.status = JobStatus.SUCCEEDED
+    parent.result = {"tables": _tables(ablation, steps), "steps": len(steps), "failed": len(bad)}
+
+
+def _tables(ablation: Ablation, jobs: list[Job]) -> dict[str, Any] | None:
+    try:
+        plan = pipeline.expand(pipeline.AblationSpec.model_validate(ablation.spec))
+        results = {j.key: j.result for j in jobs if j.status == JobStatus.SUCCEEDED and j.key}
+        return pipeline.tables([s for s in plan if s.key in results], results)
+    except Exception:  # a table that cannot be built must not lose the jobs' results
+        log.exception("ablation %s: tables failed", ablation.id)
+        return None
+
+
+# --- finishing jobs ---------------------------------------------------------------------------
+
+
+def finish_job(session: Session, job_id: int, worker: str, result: dict[str, Any]) -> Job | None:
+    """A worker's job succeeded: record its artifact once, let queued twins of the same step
+    succeed, update the ablations involved. ``None`` when the job was no longer the worker's."""
+    job = queue.finish(session, job_id, worker, result)
+    if job is None:
+        return None
+    record_artifact(session, job, result)
+    twins = queue.succeed_same_key(session, job)
+    for ablation_id in {job.ablation_id, *(t.ablation_id for t in twins)}:
+        settle_ablation(session, ablation_id)
+    return job
+
+
+def fail_job(
+    session: Session,
+    job_id: int,
+    worker: str | None,
+    error: str,
+    tb: str | None = None,
+    *,
+    status: JobStatus = JobStatus.FAILED,
+) -> Job | None:
+    """A job failed or was cancelled: its dependants fail with the reason."""
+    job = queue.fail(session, job_id, worker, error, tb, status=status)
+    if job is not None:
+        after_stop(session, job)
+    return job
+
+
+def after_stop(session: Session, job: Job) -> None:
+    dependants = queue.fail_dependants(session, job)
+    for ablation_id in {job.ablation_id, *(d.ablation_id for d in dependants)}:
+        settle_ablation(session, ablation_id)
+
+
+def cancel_job(session: Session, job_id: int) -> Job:
+    """Cancel a job; for an ablation, every unfinished step of it."""
+    job = queue.request_cancel(session, job_id)
+    if job.kind == JobKind.ABLATION:
+        steps = session.exec(
+            select(Job).where(
+                Job.ablation_id == job.ablation_id,
+                Job.kind != JobKind.ABLATION,
+                col(Job.status).in_([JobStatus.QUEUED, JobStatus.RUNNING]),
+            )
+        ).all()
+        for step in steps:
+            queue.request_cancel(session, step.id)
+    elif job.status == JobStatus.CANCELLED:
+        after_stop(session, job)
+    return job
+
+
+def reap(session: Session, stale_after_s: float) -> list[queue.Reaped]:
+    """Re-queue or fail the jobs of dead workers (and what depended on those that failed)."""
+    reaped = queue.reap_stale(session, stale_after_s)
+    for r in reaped:
+        if not r.requeued:
+            after_stop(session, r.job)
+    return reaped
+
+
+# --- artifacts --------------------------------------------------------------------------------
+
+
+def record_artifact(session: Session, job: Job, result: dict[str, Any]) -> None:
+    if job.key is None:
+        return
+    if job.kind == JobKind.COLLECT and _absent(session, Dataset, job.key):
+        session.add(Dataset(key=job.key, job_id=job.id, path=result.get("path"), summary=result))
+    elif job.kind == JobKind.TRAIN and _absent(session, Model, job.key):
+        variant = job.tags.get("variant") or job.params.get("variant")
+        session.add(
+            Model(key=job.key, job_id=job.id, variant=variant, path=result.get("path"), summary=result)
+        )
+    elif job.kind == JobKind.BENCH and _absent(session, BenchResult, job.key):
+        record_bench(session, job, result)
+
+
+def _absent(session: Session, table: type, key: str) -> bool:
+    return session.exec(select(table).where(table.key == key)).first() is None
+
+
+def record_bench(session: Session, job: Job, result: dict[str, Any]) -> BenchResult:
+    tags = job.tags
+    suite = tags.get("suite") or result.get("suite") or ""
+    table = tags.get("table")
+    if table == "table1" and suite.startswith("t3-"):  # Town03 rows make Table 2 (lbw.tables)
+        table = "table2"
+    row = BenchResult(
+        key=job.key,
+        job_id=job.id,
+        table=table,
+        variant=tags.get("variant"),
+        budget=tags.get("budget"),
+        seed=tags.get("seed", result.get("seed")),
+        suite=suite,
+        refurbish=tags.get("refurbish"),
+        wp_noise=tags.get("wp_noise"),
+        episodes=int(result.get("episodes") or 0),
+        **{f: result.get(f) for f in RESULT_FIELDS},
+    )
+    session.add(row)
+    session.flush()
+    for i, ep in enumerate(result.get("episode_results") or []):
+        fields = {f: ep[f] for f in EPISODE_FIELDS if ep.get(f) is not None}
+        fields["episode"], fields["outcome"] = str(ep.get("episode", i)), str(ep.get("outcome", "unknown"))
+        extra = {k: v for k, v in ep.items() if k not in EPISODE_FIELDS}
+        session.add(Episode(result_id=row.id, extra=extra, **fields))
+    return row
+
+
+# --- the results table ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ResultFilter:
+    variant: str | None = None
+    budget: float | None = None
+    seed: int | None = None
+    suite: str | None = None
+    refurbish: float | None = None
+    no_refurbish: bool = False
+    """Only rows without refurbishment (``refurbish=none`` in the query)."""
+    wp_noise: float | None = None
+    table: str | None = None
+    ablation: int | None = None
+
+
+def results_table(session: Session, f: ResultFilter) -> ResultsPublic:
+    """Bench results grouped into cells (table, variant, budget, suite, refurbish, wp_noise), each
+    with the mean and std of the success % over its runs (training seeds) and the runs."""
+    query = select(BenchResult)
+    for name in ("variant", "budget", "seed", "suite", "refurbish", "wp_noise", "table"):
+        value = getattr(f, name)
+        if value is not None:
+            query = query.where(getattr(BenchResult, name) == value)
+    if f.no_refurbish:
+        query = query.where(col(BenchResult.refurbish).is_(None))
+    if f.ablation is not None:
+        get_ablation(session, f.ablation)
+        keys = select(Job.key).where(Job.ablation_id == f.ablation, col(Job.key).is_not(None))
+        query = query.where(col(BenchResult.key).in_(keys))
+    groups: dict[tuple, list[BenchResult]] = defaultdict(list)
+    for row in session.exec(query.order_by(col(BenchResult.id))).all():
+        groups[(row.table, row.variant, row.budget, row.suite, row.refurbish, row.wp_noise)].append(row)
+    cells = [_cell(k, rows) for k, rows in groups.items()]
+    return ResultsPublic(cells=cells, count=len(cells))
+
+
+def _cell(key: tuple, rows: list[BenchResult]) -> ResultCell:
+    """Success % over the runs, as ``lbw.tables`` computes it (population std, 0 for one run)."""
+    table, variant, budget, suite, refurbish, wp_noise = key
+    pct = [100.0 * r.success_rate for r in rows if r.success_rate is not None]
+    return ResultCell(
+        table=table,
+        variant=variant,
+        budget=budget,
+        suite=suite,
+        refurbish=refurbish,
+        wp_noise=wp_noise,
+        mean=round(statistics.fmean(pct), 1) if pct else None,
+        std=round(statistics.pstdev(pct), 1) if pct else None,
+        n=len(pct),
+        runs=[BenchResultPublic.model_validate(r) for r in rows],
+    )

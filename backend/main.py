@@ -1,0 +1,115 @@
+"""The app factory: the API under ``/api``, the workers started and stopped with the app, and
+the dashboard (``web/``) at ``/`` when it has an ``index.html``.
+
+``uvicorn --factory backend.main:create_app`` or ``lbw serve``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request, status
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+from sqlalchemy import Engine
+from starlette.concurrency import run_in_threadpool
+
+import lbw
+from backend.api.main import api_router
+from backend.core.config import Settings, get_settings
+from backend.db import init_db, make_engine
+from backend.errors import Conflict, ExecutorError, InvalidRequest, NotFound
+from backend.worker import WorkerPool
+
+log = logging.getLogger(__name__)
+
+WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+
+
+def create_app(
+    settings: Settings | None = None, *, engine: Engine | None = None, workers: bool = True
+) -> FastAPI:
+    """The service. ``engine`` replaces the one built from the settings (tests pass in-memory
+    SQLite); ``workers=False`` or ``settings.workers == 0`` runs the API alone."""
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        db = engine if engine is not None else make_engine(settings.database_url)
+        init_db(db)
+        settings.logs_dir.mkdir(parents=True, exist_ok=True)
+        app.state.settings, app.state.engine, app.state.pool = settings, db, None
+        if workers and settings.workers > 0:
+            app.state.pool = WorkerPool(settings)
+            app.state.pool.start()
+        log.info(
+            "LbW Lab service: %s, %s executor, %s workers",
+            settings.database_url,
+            settings.executor,
+            settings.workers if app.state.pool else 0,
+        )
+        try:
+            yield
+        finally:
+            if app.state.pool is not None:
+                await run_in_threadpool(app.state.pool.stop)
+            if engine is None:
+                db.dispose()
+
+    app = FastAPI(
+        title="LbW Lab",
+        version=lbw.__version__,
+        lifespan=lifespan,
+        description="Learning by Watching ablations as jobs: collect, train, bench; results and episodes.",
+    )
+    app.include_router(api_router, prefix="/api")
+    _add_error_handlers(app)
+    if (WEB_DIR / "index.html").is_file():
+        app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
+    return app
+
+
+def _field(loc: tuple | list) -> str:
+    return ".".join(str(p) for p in loc if p not in ("body", "query", "path"))
+
+
+def _add_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = exc.errors()
+        message = "; ".join(f"{_field(e['loc']) or 'body'}: {e['msg']}" for e in errors)
+        body = {"detail": jsonable_encoder(errors, exclude={"ctx", "url", "input"}), "message": message}
+        return JSONResponse(body, status_code=status.HTTP_422_UNPROCESSABLE_CONTENT)
+
+    @app.exception_handler(InvalidRequest)
+    async def _invalid_field(_: Request, exc: InvalidRequest) -> JSONResponse:
+        detail = [{"loc": ["query", exc.field], "msg": exc.message, "type": "value_error"}]
+        return JSONResponse({"detail": detail, "message": str(exc)}, status_code=422)
+
+    @app.exception_handler(NotFound)
+    async def _not_found(_: Request, exc: NotFound) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=status.HTTP_404_NOT_FOUND)
+
+    @app.exception_handler(Conflict)
+    async def _conflict(_: Request, exc: Conflict) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=status.HTTP_409_CONFLICT)
+
+    @app.exception_handler(ExecutorError)
+    async def _executor(_: Request, exc: ExecutorError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=status.HTTP_503_SERVICE_UNAVAILABLE)
+
+
+def serve(host: str | None = None, port: int | None = None, workers: int | None = None) -> None:
+    """Run the API, the workers and the dashboard until interrupted (``lbw serve``)."""
+    import uvicorn
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    update = {k: v for k, v in {"host": host, "port": port, "workers": workers}.items() if v is not None}
+    settings = Settings(**update) if update else get_settings()
+    log.info("dashboard and API at http://%s:%s (OpenAPI at /docs)", settings.host, settings.port)
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")

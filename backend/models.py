@@ -1,0 +1,302 @@
+"""Tables and HTTP schemas, in the template's families: ``XBase`` (shared fields), ``X`` (the
+table), ``XCreate`` (a request body), ``XPublic`` (a response).
+
+Times are UTC (timezone-aware). JSON columns hold what the pipeline returns, unchanged.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from enum import StrEnum
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, field_validator, model_validator
+from pydantic import Field as PydanticField
+from sqlalchemy import JSON, UniqueConstraint
+from sqlalchemy import Enum as SAEnum
+from sqlmodel import Field, SQLModel
+
+from lbw.pipeline import PRESETS, AblationSpec, preset
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class JobKind(StrEnum):
+    COLLECT = "collect"
+    TRAIN = "train"
+    BENCH = "bench"
+    ABLATION = "ablation"
+
+
+class JobStatus(StrEnum):
+    QUEUED = "queued"
+    RUNNING = "running"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+
+TERMINAL = (JobStatus.SUCCEEDED, JobStatus.FAILED, JobStatus.CANCELLED)
+
+
+def _by_value(enum: type[StrEnum]) -> SAEnum:
+    """Store an enum's values ("queued"), not its names, so the table reads plainly in SQL."""
+    return SAEnum(enum, values_callable=lambda e: [m.value for m in e], native_enum=False, length=16)
+
+
+# --- jobs -------------------------------------------------------------------------------------
+
+
+class JobBase(SQLModel):
+    kind: JobKind = Field(index=True, sa_type=_by_value(JobKind))
+    key: str | None = Field(default=None, index=True)
+    """The pipeline step's content hash (its artifact folder); ``None`` for ablation jobs."""
+    label: str = ""
+    params: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
+    tags: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
+    ablation_id: int | None = Field(default=None, foreign_key="ablation.id", index=True)
+
+
+class Job(JobBase, table=True):
+    """One unit of work; this table is the queue."""
+
+    id: int | None = Field(default=None, primary_key=True)
+    status: JobStatus = Field(default=JobStatus.QUEUED, index=True, sa_type=_by_value(JobStatus))
+    progress: float = 0.0
+    """0..1, from the pipeline's ``on_progress``."""
+    message: str = ""
+    attempts: int = 0
+    """Claims so far (a lost worker's claim counts; a clean shutdown's does not)."""
+    max_attempts: int = 3
+    worker: str | None = None
+    pid: int | None = None
+    """The process running the job (local executor)."""
+    heartbeat: datetime | None = None
+    cancel_requested: bool = False
+    result: dict[str, Any] | None = Field(default=None, sa_type=JSON)
+    error: str | None = None
+    traceback: str | None = None
+    created_at: datetime = Field(default_factory=utcnow)
+    started_at: datetime | None = None
+    finished_at: datetime | None = None
+
+
+class JobDep(SQLModel, table=True):
+    """``job_id`` may run once ``dep_id`` succeeded."""
+
+    job_id: int = Field(foreign_key="job.id", primary_key=True)
+    dep_id: int = Field(foreign_key="job.id", primary_key=True, index=True)
+
+
+class JobPublic(JobBase):
+    id: int
+    status: JobStatus
+    progress: float
+    message: str
+    attempts: int
+    max_attempts: int
+    worker: str | None
+    pid: int | None
+    heartbeat: datetime | None
+    cancel_requested: bool
+    result: dict[str, Any] | None
+    error: str | None
+    traceback: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    deps: list[int] = []
+
+
+class JobsPublic(SQLModel):
+    data: list[JobPublic]
+    count: int
+
+
+# --- ablations --------------------------------------------------------------------------------
+
+
+class AblationBase(SQLModel):
+    name: str = ""
+    preset: str | None = None
+    spec: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
+
+
+class Ablation(AblationBase, table=True):
+    id: int | None = Field(default=None, primary_key=True)
+    job_id: int | None = Field(default=None, foreign_key="job.id")
+    """The ablation's own job, which finishes when its steps do."""
+    created_at: datetime = Field(default_factory=utcnow)
+
+
+class AblationPublic(AblationBase):
+    id: int
+    job_id: int
+    created_at: datetime
+    job: JobPublic
+    jobs: list[JobPublic]
+
+
+# --- artifacts of finished steps --------------------------------------------------------------
+
+
+class Dataset(SQLModel, table=True):
+    id: int | None = Field(default=None, primary_key=True)
+    key: str = Field(unique=True)
+    job_id: int | None = Field(default=None, foreign_key="job.id")
+    path: str | None = None
+    summary: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
+    created_at: datetime = Field(default_factory=utcnow)
+
+
+class Model(SQLModel, table=True):
+    id: int | None = Field(default=None, primary_key=True)
+    key: str = Field(unique=True)
+    job_id: int | None = Field(default=None, foreign_key="job.id")
+    variant: str | None = None
+    path: str | None = None
+    summary: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
+    created_at: datetime = Field(default_factory=utcnow)
+
+
+class BenchResultBase(SQLModel):
+    key: str = Field(unique=True)
+    """The bench step's key: a result is recorded once however many jobs ran that step."""
+    table: str | None = Field(default=None, index=True)
+    variant: str | None = Field(default=None, index=True)
+    budget: float | None = None
+    seed: int | None = None
+    suite: str = Field(index=True)
+    refurbish: float | None = None
+    wp_noise: float | None = None
+    model: str | None = None
+    episodes: int = 0
+    success_rate: float | None = None
+    """0..1, like the other rates."""
+    collision_rate: float | None = None
+    timeout_rate: float | None = None
+    route_completion: float | None = None
+    km_driven: float | None = None
+    red_lights: int | None = None
+    wall_s: float | None = None
+    path: str | None = None
+
+
+class BenchResult(BenchResultBase, table=True):
+    id: int | None = Field(default=None, primary_key=True)
+    job_id: int | None = Field(default=None, foreign_key="job.id")
+    created_at: datetime = Field(default_factory=utcnow)
+
+
+class BenchResultPublic(BenchResultBase):
+    id: int
+    job_id: int | None
+    created_at: datetime
+
+
+class ResultCell(SQLModel):
+    """One cell of a results table: the runs of one variant x budget x suite (and Table 3 axes)."""
+
+    table: str | None
+    variant: str | None
+    budget: float | None
+    suite: str
+    refurbish: float | None
+    wp_noise: float | None
+    metric: str = "success %"
+    mean: float | None
+    """Mean success % over the runs (training seeds), as in the paper's tables."""
+    std: float | None
+    """Population standard deviation of the success % (0 for one run), as ``lbw.tables``."""
+    n: int
+    runs: list[BenchResultPublic]
+
+
+class ResultsPublic(SQLModel):
+    cells: list[ResultCell]
+    count: int
+
+
+# --- episodes ---------------------------------------------------------------------------------
+
+
+class EpisodeBase(SQLModel):
+    episode: str
+    """The episode's id in its suite, e.g. ``nc-regular-Town02-r03-s1``."""
+    route: int | None = None
+    traffic_seed: int | None = None
+    outcome: str
+    """``success`` | ``collision`` | ``timeout``."""
+    reason: str | None = None
+    route_completion: float | None = None
+    """0..1."""
+    km_driven: float | None = None
+    collisions: dict[str, int] = Field(default_factory=dict, sa_type=JSON)
+    """Collisions by kind (``collision_vehicle``, ``collision_static``, ...)."""
+    red_lights: int | None = None
+    recording: str | None = None
+    """The episode's Rerun ``.rrd`` file, when it was recorded."""
+    extra: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
+    """The rest of the pipeline's episode result, as it came."""
+
+
+class Episode(EpisodeBase, table=True):
+    __table_args__ = (UniqueConstraint("result_id", "episode"),)
+
+    id: int | None = Field(default=None, primary_key=True)
+    result_id: int = Field(foreign_key="benchresult.id", index=True)
+
+
+class EpisodePublic(EpisodeBase):
+    id: int
+    result_id: int
+    recording_url: str | None = None
+    """``/api/artifacts/...`` for the recording, when it lies under runs/."""
+
+
+class EpisodesPublic(SQLModel):
+    data: list[EpisodePublic]
+    count: int
+
+
+# --- health -----------------------------------------------------------------------------------
+
+
+class Health(SQLModel):
+    status: str
+    version: str
+    executor: str
+    workers: int
+    """Worker processes (or Ray slots) alive in this service."""
+    queue: dict[str, int]
+
+
+# --- request bodies ---------------------------------------------------------------------------
+
+
+class AblationCreate(BaseModel):
+    """``POST /api/ablations``: a spec, or the name of a preset (``quick``, ``paper``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    spec: AblationSpec | None = None
+    preset: str | None = None
+    name: str = PydanticField(default="", max_length=200)
+
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, v: str | None) -> str | None:
+        if v is not None and v not in PRESETS:
+            raise ValueError(f"unknown preset {v!r}; choose {' or '.join(PRESETS)}")
+        return v
+
+    @model_validator(mode="after")
+    def _one_source(self) -> AblationCreate:
+        if (self.spec is None) == (self.preset is None):
+            raise ValueError("give exactly one of 'spec' (an AblationSpec) or 'preset'")
+        return self
+
+    def resolved(self) -> AblationSpec:
+        return self.spec if self.spec is not None else preset(self.preset or "")
