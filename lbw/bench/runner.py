@@ -106,6 +106,7 @@ class BenchResult:
             **m["summary"],
             "wall_s": m["wall_s"],
             "path": str(self.path),
+            "recordings": str(self.path / "recordings") if any(r.recording for r in self.episodes) else None,
             "reused": self.reused,
         }
 
