@@ -11,6 +11,7 @@ import logging
 import statistics
 from collections import defaultdict
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any
 
 from sqlmodel import Session, col, select
@@ -170,7 +171,8 @@ def settle_ablation(session: Session, ablation_id: int | None) -> None:
     parent.finished_at = utcnow()
     if bad:
         first = "; ".join(f"job {j.id} ({j.label}) {j.status}: {j.error}" for j in bad[:3])
-        parent.status = JobStatus.FAILED
+        failed = any(j.status == JobStatus.FAILED for j in bad)
+        parent.status = JobStatus.FAILED if failed else JobStatus.CANCELLED
         parent.error = f"{len(bad)} of {len(steps)} steps did not succeed: {first}"
         parent.message = parent.error[:500]
     else:
@@ -244,9 +246,9 @@ def cancel_job(session: Session, job_id: int) -> Job:
     return job
 
 
-def reap(session: Session, stale_after_s: float) -> list[queue.Reaped]:
+def reap(session: Session, stale_after_s: float, now: datetime | None = None) -> list[queue.Reaped]:
     """Re-queue or fail the jobs of dead workers (and what depended on those that failed)."""
-    reaped = queue.reap_stale(session, stale_after_s)
+    reaped = queue.reap_stale(session, stale_after_s, now)
     for r in reaped:
         if not r.requeued:
             after_stop(session, r.job)

@@ -23,7 +23,6 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from sqlalchemy import Engine
 from sqlalchemy.exc import SQLAlchemyError
@@ -54,7 +53,7 @@ class Worker:
         self.engine, self.settings, self.executor, self.name = engine, settings, executor, name
         self._last_reap = 0.0
 
-    def run(self, stop: threading.Event | Any) -> None:
+    def run(self, stop: threading.Event) -> None:
         """Claim and run jobs until ``stop`` is set."""
         log.info("worker %s started (%s executor)", self.name, self.executor.name)
         while not stop.is_set():
@@ -66,7 +65,7 @@ class Worker:
                 stop.wait(self.settings.poll_s)
         log.info("worker %s stopped", self.name)
 
-    def run_one(self, stop: threading.Event | Any | None = None) -> bool:
+    def run_one(self, stop: threading.Event | None = None) -> bool:
         """Reap stale jobs when due, then claim and run one job; ``False`` when none was ready."""
         self._reap_if_due()
         with write_session(self.engine) as session:
@@ -81,14 +80,19 @@ class Worker:
         if now - self._last_reap < max(self.settings.heartbeat_s, self.settings.stale_after_s / 3):
             return
         self._last_reap = now
-        with write_session(self.engine) as session:
-            for r in crud.reap(session, self.settings.stale_after_s):
-                append_log(self._log_path(r.job.id), f"{r.job.message or r.job.error} (seen by {self.name})")
+        try:
+            with write_session(self.engine) as session:
+                reaped = crud.reap(session, self.settings.stale_after_s)
+        except SQLAlchemyError:
+            log.exception("worker %s: reaping failed; will retry", self.name)
+            return
+        for r in reaped:
+            append_log(self._log_path(r.job.id), f"{r.job.message or r.job.error} (seen by {self.name})")
 
     def _log_path(self, job_id: int | None) -> Path:
         return self.settings.logs_dir / f"{job_id}.log"
 
-    def _run(self, job: Job, stop: threading.Event | Any | None) -> None:
+    def _run(self, job: Job, stop: threading.Event | None) -> None:
         assert job.id is not None
         path = self._log_path(job.id)
         append_log(path, f"{job.label}: claimed by {self.name}, attempt {job.attempts}/{job.max_attempts}")
@@ -103,11 +107,12 @@ class Worker:
         if outcome is not None:
             self._record(job, outcome, path)
 
-    def _watch(self, job: Job, running: Running, stop: threading.Event | Any | None) -> Outcome | None:
+    def _watch(self, job: Job, running: Running, stop: threading.Event | None) -> Outcome | None:
         """Follow a running job to its outcome; ``None`` when it was given up here (lost, stopping)."""
         latest, last_beat = None, time.monotonic()
         while (outcome := running.outcome()) is None:
             latest = running.progress() or latest
+            self._reap_if_due()  # a busy worker still re-queues the jobs of dead ones
             if time.monotonic() - last_beat >= self.settings.heartbeat_s:
                 last_beat = time.monotonic()
                 signal_ = self._beat(job.id, latest)
@@ -175,13 +180,17 @@ def worker_name(slot: int | None = None) -> str:
     return base if slot is None else f"{base}/{slot}"
 
 
-def process_main(settings: Settings, slots: int, pool_stop: Any) -> None:
-    """A worker process: ``slots`` workers sharing one executor, until the pool stops or this
-    process gets SIGTERM (which stops this process only)."""
+def process_main(settings: Settings, slots: int) -> None:
+    """A worker process: ``slots`` workers sharing one executor, until SIGTERM (the pool's stop)
+    or until the process that started it is gone.
+
+    Stopping is a signal, not a shared ``multiprocessing.Event``: a worker killed with -9 while it
+    waits on such an event leaves its condition's counters behind, and ``set()`` then blocks
+    everyone else forever."""
     stop = threading.Event()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C reaches the service, which stops us
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    threading.Thread(target=lambda: (pool_stop.wait(), stop.set()), daemon=True).start()
+    threading.Thread(target=_stop_when_orphaned, args=(os.getppid(), stop), daemon=True).start()
     _configure_logging()
     engine = make_engine(settings.database_url)
     init_db(engine)
@@ -211,13 +220,22 @@ class _Slot:
     restart_at: float | None = None
 
 
+def _stop_when_orphaned(parent: int, stop: threading.Event) -> None:
+    """A service killed outright leaves its workers behind; they stop (re-queueing their jobs)."""
+    while os.getppid() == parent and not stop.is_set():
+        time.sleep(1.0)
+    if not stop.is_set():
+        log.warning("the service (pid %s) is gone; stopping", parent)
+        stop.set()
+
+
 class WorkerPool:
     """The worker processes of a service; a process that dies is replaced."""
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
         self._ctx = mp.get_context("spawn")
-        self._stop = self._ctx.Event()
+        self._stop = threading.Event()
         ray = settings.executor == "ray"
         self._shape = (1, settings.workers) if ray else (settings.workers, 1)  # (processes, slots)
         self._slots: list[_Slot] = []
@@ -231,7 +249,7 @@ class WorkerPool:
 
     def _spawn(self, i: int) -> mp.process.BaseProcess:
         p = self._ctx.Process(
-            target=process_main, args=(self.settings, self._shape[1], self._stop), name=f"lbw-worker-{i}"
+            target=process_main, args=(self.settings, self._shape[1]), name=f"lbw-worker-{i}"
         )
         p.start()
         log.info("worker process %s started (pid %s)", i, p.pid)
@@ -270,6 +288,9 @@ class WorkerPool:
         deadline = time.monotonic() + timeout
         if self._monitor is not None:
             self._monitor.join(2)
+        for p in (s.process for s in self._slots):
+            if p.is_alive():
+                p.terminate()  # SIGTERM: the worker kills its job, re-queues it and exits
         for p in (s.process for s in self._slots):
             p.join(max(deadline - time.monotonic(), 0.1))
             if p.is_alive():

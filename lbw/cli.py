@@ -444,6 +444,24 @@ def figure(
     err.print(f"wrote {path}")
 
 
+@app.command("serve")
+def serve_cmd(
+    host: Annotated[str | None, typer.Option(help="Address to bind (default 127.0.0.1, LBW_HOST)")] = None,
+    port: Annotated[int | None, typer.Option(help="Port (default 8000, LBW_PORT)")] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Jobs run at once (default: the number of cores, LBW_WORKERS)")
+    ] = None,
+) -> None:
+    """The service: REST API (OpenAPI at /docs), job workers and the dashboard, until Ctrl-C."""
+    if workers is not None and workers < 0:
+        _fail("--workers must be >= 0")
+    # Imported here, not at the top: lbw imports nothing from backend (DESIGN.md section 1);
+    # the service is loaded only when this command runs.
+    from backend.main import serve
+
+    serve(host=host, port=port, workers=workers)
+
+
 def main() -> None:  # pragma: no cover
     app()
 

@@ -7,7 +7,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, SecretStr, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -40,6 +40,11 @@ class Settings(BaseSettings):
     job_threads: int = Field(1, ge=1)
     """Torch threads of each job process (the workers already use every core)."""
 
+    @field_validator("ray_address", mode="before")
+    @classmethod
+    def _empty_is_unset(cls, v: object) -> object:
+        return None if v == "" else v
+
     @model_validator(mode="after")
     def _default_database(self) -> Settings:
         if not self.database_url:
@@ -53,7 +58,8 @@ class Settings(BaseSettings):
         return self.runs_dir / "logs"
 
     def token(self) -> str | None:
-        return self.api_token.get_secret_value() if self.api_token else None
+        """The API token, or ``None`` when unset or empty (compose passes empty variables)."""
+        return (self.api_token.get_secret_value() if self.api_token is not None else "") or None
 
 
 @lru_cache

@@ -1,0 +1,37 @@
+# The service as containers: the API, the workers, and optionally a Ray head, sharing ./runs
+# (artifacts, logs and the SQLite file). Untested here (no Docker engine on the development
+# machines); see docs/service.md. `docker compose up` runs api + worker; with Ray:
+#   LBW_EXECUTOR=ray LBW_RAY_ADDRESS=ray-head:6379 docker compose --profile ray up
+x-lbw: &lbw
+  build:
+    context: .
+    args:
+      EXTRAS: ${LBW_EXTRAS:-ray}
+  image: lbw-lab
+  volumes:
+    - ./runs:/app/runs
+  environment: &env
+    LBW_RUNS_DIR: /app/runs
+    LBW_API_TOKEN: ${LBW_API_TOKEN:-}
+    LBW_EXECUTOR: ${LBW_EXECUTOR:-local}
+    LBW_RAY_ADDRESS: ${LBW_RAY_ADDRESS:-}
+
+services:
+  api:
+    <<: *lbw
+    command: ["lbw", "serve", "--host", "0.0.0.0", "--workers", "0"]
+    ports:
+      - "127.0.0.1:8000:8000"
+  worker:
+    <<: *lbw
+    command: ["python", "-m", "backend.worker"]
+    environment:
+      <<: *env
+      LBW_WORKERS: ${LBW_WORKERS:-2}
+    depends_on:
+      - api
+  ray-head:
+    <<: *lbw
+    profiles: ["ray"]
+    command: ["ray", "start", "--head", "--port=6379", "--num-cpus=${LBW_WORKERS:-2}", "--block"]
+    shm_size: 2gb

@@ -1,0 +1,280 @@
+"""The REST API on in-memory SQLite without workers: submitting, validation, jobs, results,
+episodes, artifacts, the token."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlmodel import Session, func, select
+
+from backend import crud, queue
+from backend.core.config import Settings
+from backend.db import make_engine, write_session
+from backend.main import create_app
+from backend.models import BenchResult, Episode, Job, JobKind
+
+TINY = {
+    "variants": ["ego"],
+    "budgets": [0.1],
+    "seeds": [0],
+    "suites": ["nc-empty"],
+    "episodes": 1,
+    "sample_budget": 64,
+    "validate_models": False,
+}
+
+
+@pytest.fixture
+def runs(tmp_path):
+    return tmp_path / "runs"
+
+
+@pytest.fixture
+def engine():
+    return make_engine("sqlite://")
+
+
+def _client(engine, runs, **settings) -> TestClient:
+    app = create_app(Settings(runs_dir=runs, workers=0, **settings), engine=engine)
+    return TestClient(app)
+
+
+@pytest.fixture
+def client(engine, runs):
+    with _client(engine, runs) as c:
+        yield c
+
+
+def _job_count(engine) -> int:
+    with Session(engine) as s:
+        return s.exec(select(func.count()).select_from(Job)).one()
+
+
+def test_an_ablation_becomes_jobs_with_dependencies(client) -> None:
+    r = client.post("/api/ablations", json={"spec": TINY, "name": "tiny"})
+    assert r.status_code == 202
+    body = r.json()
+    kinds = {j["label"]: (j["kind"], j["deps"]) for j in body["jobs"]}
+    ids = {j["label"]: j["id"] for j in body["jobs"]}
+    assert kinds["collect Town01 0.1 min"] == ("collect", [])
+    assert kinds["train ego 0.1 min seed 0"] == ("train", [ids["collect Town01 0.1 min"]])
+    assert kinds["bench ego 0.1 min s0 nc-empty"][1] == [ids["train ego 0.1 min seed 0"]]
+    assert kinds["bench expert nc-empty"] == ("bench", [])
+    assert body["job"]["kind"] == "ablation" and body["job"]["status"] == "running"
+    listed = client.get("/api/jobs", params={"ablation": body["id"], "kind": "bench"}).json()
+    assert listed["count"] == 2 and {j["kind"] for j in listed["data"]} == {"bench"}
+    assert client.get("/api/jobs", params={"status": "queued"}).json()["count"] == 4
+    assert client.get(f"/api/ablations/{body['id']}").json()["job_id"] == body["job_id"]
+    r = client.post("/api/ablations", json={"preset": "quick"})
+    assert r.status_code == 202 and r.json()["preset"] == "quick"
+    # the shared steps of the second ablation are new jobs of the same keys, run once (queue tests)
+    assert client.get("/api/health").json()["queue"]["queued"] > 4
+
+
+@pytest.mark.parametrize(
+    "body, field",
+    [
+        ({"spec": {**TINY, "variants": ["teleport"]}}, "spec.variants.0"),
+        ({"spec": {**TINY, "suites": ["nc-foggy"]}}, "spec.suites"),
+        ({"spec": {**TINY, "budgets": [-5]}}, "spec.budgets"),
+        ({"spec": {**TINY, "episodes": 0}}, "spec.episodes"),
+        ({"spec": {**TINY, "colour": "red"}}, "spec.colour"),
+        ({"spec": {k: v for k, v in TINY.items() if k != "variants"}}, "spec.variants"),
+        ({"preset": "huge"}, "preset"),
+        ({"preset": "quick", "spec": TINY}, "body"),
+        ({}, "body"),
+        ({"spec": TINY, "priority": 1}, "priority"),
+    ],
+)
+def test_bad_specs_are_refused_naming_the_field(client, engine, body, field) -> None:
+    before = _job_count(engine)
+    r = client.post("/api/ablations", json=body)
+    assert r.status_code == 422
+    assert r.json()["message"].startswith(field) or f"; {field}" in r.json()["message"]
+    assert _job_count(engine) == before  # nothing half-written
+
+
+def test_malformed_json_and_unknown_ids(client) -> None:
+    r = client.post("/api/ablations", content=b"{not json", headers={"content-type": "application/json"})
+    assert r.status_code == 422
+    for path in ("/api/jobs/999", "/api/jobs/999/log", "/api/ablations/999", "/api/results/999"):
+        assert client.get(path).status_code == 404, path
+    assert client.get("/api/episodes", params={"result": 999}).status_code == 404
+    assert client.post("/api/jobs/999/cancel").status_code == 404
+    assert client.get("/api/jobs", params={"status": "sleeping"}).status_code == 422
+    assert client.get("/api/results", params={"refurbish": "lots"}).json()["message"].startswith("refurbish")
+
+
+def test_cancelling_an_ablation_cancels_its_steps(client) -> None:
+    body = client.post("/api/ablations", json={"spec": TINY}).json()
+    r = client.post(f"/api/jobs/{body['job_id']}/cancel")
+    assert r.status_code == 200 and r.json()["status"] == "cancelled"
+    jobs = client.get("/api/jobs", params={"ablation": body["id"]}).json()["data"]
+    assert {j["status"] for j in jobs} == {"cancelled"}
+    assert client.post(f"/api/jobs/{body['job_id']}/cancel").status_code == 409
+
+
+def _bench_result(seed: int, success: float) -> dict:
+    episodes = [
+        {
+            "episode": f"nc-empty-Town02-r0{k}-s0",
+            "route": k,
+            "traffic_seed": 0,
+            "outcome": "success" if k < 2 * success else "collision",
+            "reason": "",
+            "route_completion": 1.0,
+            "km_driven": 0.3,
+            "collisions": {},
+            "red_lights": 0,
+            "steps": 200,
+        }
+        for k in range(2)
+    ]
+    return {
+        "suite": "nc-empty",
+        "model": f"runs/models/m{seed}",
+        "seed": 0,
+        "episodes": 2,
+        "success_rate": success,
+        "collision_rate": 1 - success,
+        "timeout_rate": 0.0,
+        "red_lights": 0,
+        "wall_s": 1.0,
+        "path": f"runs/bench/b{seed}",
+        "episode_results": episodes,
+    }
+
+
+def _drain(engine, results: dict[int, float]) -> None:
+    """Play the workers' part: claim every job and record a result of the pipeline's shape."""
+    while True:
+        with write_session(engine) as s:
+            job = queue.claim(s, "w")
+            if job is None:
+                return
+            seed = job.tags.get("seed")  # None for the expert and for collect steps
+            out = _bench_result(seed, results.get(seed, 1.0)) if job.kind == JobKind.BENCH else {"path": "x"}
+            crud.finish_job(s, job.id, "w", out)
+
+
+def test_results_are_grouped_per_cell_and_recorded_once(client, engine) -> None:
+    body = client.post("/api/ablations", json={"spec": {**TINY, "seeds": [0, 1]}}).json()
+    _drain(engine, {0: 0.5, 1: 1.0})
+    assert client.get(f"/api/jobs/{body['job_id']}").json()["status"] == "succeeded"
+    table = client.get("/api/results").json()
+    cells = {(c["table"], c["variant"]): c for c in table["cells"]}
+    ego = cells[("table1", "ego")]
+    assert (ego["mean"], ego["std"], ego["n"], ego["budget"], ego["suite"]) == (
+        75.0,
+        25.0,
+        2,
+        0.1,
+        "nc-empty",
+    )
+    assert sorted(r["seed"] for r in ego["runs"]) == [0, 1]
+    assert cells[("expert", "expert")]["mean"] == 100.0
+    assert client.get("/api/results", params={"seed": 1, "variant": "ego"}).json()["cells"][0]["n"] == 1
+    assert client.get("/api/results", params={"table": "table3"}).json()["count"] == 0
+    assert (
+        client.get("/api/results", params={"refurbish": "none", "ablation": body["id"]}).json()["count"] == 2
+    )
+    run = ego["runs"][0]
+    episodes = client.get("/api/episodes", params={"result": run["id"]}).json()
+    assert episodes["count"] == 2 and episodes["data"][0]["episode"] == "nc-empty-Town02-r00-s0"
+    result = client.get(f"/api/jobs/{body['job_id']}").json()["result"]
+    assert result["tables"]["table1"]["ego"]["0.1"]["nc-empty"] == {"mean": 75.0, "std": 25.0, "n": 2}
+    # the same ablation again: every step is cached, nothing is run or recorded twice
+    again = client.post("/api/ablations", json={"spec": {**TINY, "seeds": [0, 1]}}).json()
+    assert again["job"]["status"] == "succeeded" and {j["status"] for j in again["jobs"]} == {"succeeded"}
+    with Session(engine) as s:
+        assert s.exec(select(func.count()).select_from(BenchResult)).one() == 3
+        assert s.exec(select(func.count()).select_from(Episode)).one() == 6
+
+
+def test_a_failed_step_fails_its_dependants_and_the_ablation(client, engine) -> None:
+    body = client.post("/api/ablations", json={"spec": {**TINY, "expert": False}}).json()
+    with write_session(engine) as s:
+        job = queue.claim(s, "w")
+        crud.fail_job(s, job.id, "w", "ValueError: no samples", "Traceback ...")
+    jobs = {j["kind"]: j for j in client.get("/api/jobs", params={"ablation": body["id"]}).json()["data"]}
+    assert jobs["collect"]["status"] == "failed" and jobs["collect"]["traceback"] == "Traceback ..."
+    assert jobs["train"]["status"] == "failed" and "no samples" in jobs["train"]["error"]
+    assert (
+        jobs["bench"]["status"] == "failed" and f"dependency {jobs['train']['id']}" in jobs["bench"]["error"]
+    )
+    parent = client.get(f"/api/jobs/{body['job_id']}").json()
+    assert parent["status"] == "failed" and "3 of 3 steps did not succeed" in parent["error"]
+
+
+def test_logs_are_served_from_an_offset(client, runs) -> None:
+    body = client.post("/api/ablations", json={"spec": TINY}).json()
+    jid = body["jobs"][0]["id"]
+    assert client.get(f"/api/jobs/{jid}/log").text == ""
+    (runs / "logs").mkdir(parents=True, exist_ok=True)
+    (runs / "logs" / f"{jid}.log").write_text("line one\nline two\n")
+    r = client.get(f"/api/jobs/{jid}/log")
+    assert r.text == "line one\nline two\n" and r.headers["x-log-size"] == "18"
+    assert client.get(f"/api/jobs/{jid}/log", params={"offset": 9}).text == "line two\n"
+
+
+def test_artifacts_are_confined_to_runs(client, runs, tmp_path) -> None:
+    (runs / "bench" / "abc").mkdir(parents=True)
+    (runs / "bench" / "abc" / "meta.json").write_text('{"ok": 1}')
+    (tmp_path / "secret.txt").write_text("outside")
+    os.symlink(tmp_path / "secret.txt", runs / "bench" / "link.txt")
+    (runs / "lbw.db").write_text("not served")
+    r = client.get("/api/artifacts/bench/abc/meta.json")
+    assert r.status_code == 200 and r.json() == {"ok": 1}
+    for bad in (
+        "../secret.txt",
+        "bench/../../secret.txt",
+        "%2e%2e/secret.txt",
+        "..%2fsecret.txt",
+        "%2e%2e%2fsecret.txt",
+        "bench/%2e%2e/%2e%2e/secret.txt",
+        "%2Fetc%2Fpasswd",
+        "/etc/passwd",
+        "bench/link.txt",
+        "bench/abc",
+        "lbw.db",
+        "bench%5c..%5c..%5csecret.txt",
+        "nothing/here",
+    ):
+        r = client.get(f"/api/artifacts/{bad}")
+        assert r.status_code == 404, bad
+        assert "outside" not in r.text
+
+
+def test_the_token_guards_mutating_routes(engine, runs) -> None:
+    with _client(engine, runs, api_token="s3cret") as c:
+        assert c.post("/api/ablations", json={"spec": TINY}).status_code == 401
+        wrong = {"Authorization": "Bearer nope"}
+        assert c.post("/api/ablations", json={"spec": TINY}, headers=wrong).status_code == 401
+        ok = c.post("/api/ablations", json={"spec": TINY}, headers={"Authorization": "Bearer s3cret"})
+        assert ok.status_code == 202
+        jid = ok.json()["jobs"][0]["id"]
+        assert c.post(f"/api/jobs/{jid}/cancel").status_code == 401
+        assert c.post(f"/api/jobs/{jid}/cancel", headers={"X-API-Token": "s3cret"}).status_code == 200
+        assert c.get("/api/jobs").status_code == 200 and c.get("/api/health").status_code == 200
+    assert _job_count(engine) == 5
+
+
+def test_health_and_openapi(client) -> None:
+    health = client.get("/api/health").json()
+    assert health["status"] == "ok" and health["executor"] == "local" and health["workers"] == 0
+    paths = client.get("/openapi.json").json()["paths"]
+    for path in (
+        "/api/ablations",
+        "/api/jobs",
+        "/api/jobs/{job_id}",
+        "/api/jobs/{job_id}/log",
+        "/api/jobs/{job_id}/cancel",
+        "/api/results",
+        "/api/episodes",
+        "/api/artifacts/{path}",
+        "/api/health",
+    ):
+        assert path in paths, path
+    assert client.get("/docs").status_code == 200

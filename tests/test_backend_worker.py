@@ -1,0 +1,204 @@
+"""Real worker processes running the real pipeline: a tiny ablation end to end across an abrupt
+service restart, cancelling a running job, and kill -9 of a worker in the middle of a job."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+from sqlmodel import Session, func, select
+
+from backend.core.config import Settings
+from backend.db import make_engine
+from backend.main import create_app
+from backend.models import BenchResult, Episode
+
+TINY = {
+    "variants": ["ego"],
+    "budgets": [0.1],
+    "suites": ["nc-empty"],
+    "episodes": 1,
+    "sample_budget": 64,
+    "validate_models": False,
+}
+LONG = {**TINY, "budgets": [5.0]}  # its collect step drives 5 simulated minutes (tens of seconds)
+FAST = {"heartbeat_s": 0.3, "stale_after_s": 3.0, "poll_s": 0.2}
+FINAL = {"succeeded", "failed", "cancelled"}
+
+
+@pytest.fixture
+def runs(tmp_path, monkeypatch) -> Path:
+    runs = tmp_path / "runs"
+    monkeypatch.setenv("LBW_RUNS_DIR", str(runs))  # the job processes' pipeline writes here too
+    return runs
+
+
+def _app(runs: Path, workers: int = 2):
+    return create_app(Settings(runs_dir=runs, workers=workers, **FAST))
+
+
+def _wait(get, until, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = get()
+        if until(value):
+            return value
+        time.sleep(0.3)
+    raise AssertionError(f"timed out waiting for {what}; last: {value}")
+
+
+def _job(client, jid: int) -> dict:
+    return client.get(f"/api/jobs/{jid}").json()
+
+
+def _by_kind(jobs: list[dict], kind: str, label: str = "") -> dict:
+    return next(j for j in jobs if j["kind"] == kind and label in j["label"])
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return Path(f"/proc/{pid}/status").read_text().find("State:\tZ") >= 0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _serve(runs: Path, port: int) -> subprocess.Popen:
+    env = {
+        **os.environ,
+        "LBW_RUNS_DIR": str(runs),
+        "LBW_WORKERS": "2",
+        "LBW_HEARTBEAT_S": "0.3",
+        "LBW_STALE_AFTER_S": "3",
+        "LBW_POLL_S": "0.2",
+    }
+    cmd = [sys.executable, "-m", "lbw.cli", "serve", "--port", str(port)]
+    return subprocess.Popen(
+        cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+
+
+def test_tiny_ablation_end_to_end_across_a_killed_service(runs) -> None:
+    # 1. `lbw serve` in its own process group takes the ablation; kill -9 it while a step runs
+    port = _free_port()
+    service = _serve(runs, port)
+    api = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
+    try:
+        _wait(lambda: _health(api), lambda h: h and h["workers"] == 2, 60, "the service")
+        ablation = api.post("/api/ablations", json={"spec": TINY}).json()
+        _wait(
+            lambda: api.get("/api/jobs", params={"status": "running", "kind": "train"}).json()["count"],
+            lambda n: n == 1,
+            120,
+            "the train step to run",
+        )
+    finally:
+        os.killpg(service.pid, signal.SIGKILL)  # API and workers at once, no clean shutdown
+        service.wait()
+        api.close()
+    # 2. a new service on the same database resumes: the orphaned step is re-queued and finishes
+    with TestClient(_app(runs)) as client:
+        parent = _wait(
+            lambda: _job(client, ablation["job_id"]), lambda j: j["status"] in FINAL, 180, "the ablation"
+        )
+        assert parent["status"] == "succeeded", parent["error"]
+        jobs = client.get("/api/jobs", params={"ablation": ablation["id"]}).json()["data"]
+        assert {j["status"] for j in jobs} == {"succeeded"}
+        train = _by_kind(jobs, "train")
+        assert train["attempts"] == 2 and train["result"]["val_l1"] is None
+        log = client.get(f"/api/jobs/{train['id']}/log").text
+        assert "stopped heart-beating" in log and log.count("claimed by") == 2 and "succeeded" in log
+        table = parent["result"]["tables"]
+        assert table["expert"] == {"nc-empty": 100.0} and table["table1"]["ego"]["0.1"]["nc-empty"]["n"] == 1
+        cells = {c["variant"]: c for c in client.get("/api/results").json()["cells"]}
+        assert set(cells) == {"ego", "expert"} and cells["expert"]["mean"] == 100.0
+        ego = cells["ego"]["runs"][0]
+        assert (ego["episodes"], ego["suite"], ego["budget"]) == (1, "nc-empty", 0.1)
+        episodes = client.get("/api/episodes", params={"result": ego["id"]}).json()["data"]
+        assert len(episodes) == 1 and episodes[0]["outcome"] in ("success", "collision", "timeout")
+        meta = client.get(f"/api/artifacts/{Path(ego['path']).relative_to(runs).as_posix()}/meta.json")
+        assert meta.status_code == 200 and meta.json()["config"]["suite"] == "nc-empty"
+        # 3. the same spec again: every step cached at once, nothing recorded twice
+        again = client.post("/api/ablations", json={"spec": TINY}).json()
+        assert again["job"]["status"] == "succeeded"
+    with Session(make_engine(f"sqlite:///{runs / 'lbw.db'}")) as s:
+        assert s.exec(select(func.count()).select_from(BenchResult)).one() == 2
+        assert s.exec(select(func.count()).select_from(Episode)).one() == 2
+
+
+def _health(api: httpx.Client) -> dict | None:
+    try:
+        return api.get("/api/health").json()
+    except httpx.HTTPError:
+        return None
+
+
+def test_cancel_kills_the_running_job_process(runs) -> None:
+    with TestClient(_app(runs, workers=1)) as client:
+        ablation = client.post("/api/ablations", json={"spec": {**LONG, "expert": False}}).json()
+        collect = _by_kind(ablation["jobs"], "collect")
+        running = _wait(
+            lambda: _job(client, collect["id"]),
+            lambda j: j["status"] == "running" and j["pid"] and j["message"].startswith("driving"),
+            90,
+            "the collect step to drive",
+        )
+        assert client.post(f"/api/jobs/{collect['id']}/cancel").status_code == 200
+        done = _wait(lambda: _job(client, collect["id"]), lambda j: j["status"] in FINAL, 10, "cancelled")
+        assert done["status"] == "cancelled" and _gone(running["pid"])
+        jobs = client.get("/api/jobs", params={"ablation": ablation["id"]}).json()["data"]
+        assert {j["status"] for j in jobs} == {"cancelled"}
+        assert "cancelled" in client.get(f"/api/jobs/{collect['id']}/log").text
+
+
+def test_kill_9_of_a_worker_requeues_its_job_and_the_queue_goes_on(runs) -> None:
+    with TestClient(_app(runs)) as client:
+        ablation = client.post("/api/ablations", json={"spec": LONG}).json()
+        collect = _by_kind(ablation["jobs"], "collect")
+        expert = _by_kind(ablation["jobs"], "bench", "expert")
+        running = _wait(
+            lambda: _job(client, collect["id"]),
+            lambda j: j["status"] == "running" and j["pid"],
+            90,
+            "the collect step to run",
+        )
+        worker_pid = int(running["worker"].rsplit(":", 1)[1])
+        os.kill(worker_pid, signal.SIGKILL)
+        requeued = _wait(
+            lambda: _job(client, collect["id"]),
+            lambda j: "stopped heart-beating" in j["message"] or j["attempts"] == 2,
+            3.0 + 10,
+            "the job to be re-queued",
+        )
+        assert requeued["status"] in ("queued", "running") and requeued["error"] is None
+        assert _wait(lambda: _gone(running["pid"]), bool, 5, "the orphaned job process to exit")
+        assert "stopped heart-beating" in client.get(f"/api/jobs/{collect['id']}/log").text
+        # the rest of the queue goes on, and the re-queued step runs again on a live worker
+        assert (
+            _wait(lambda: _job(client, expert["id"]), lambda j: j["status"] in FINAL, 90, "the expert")[
+                "status"
+            ]
+            == "succeeded"
+        )
+        again = _wait(
+            lambda: _job(client, collect["id"]),
+            lambda j: j["attempts"] == 2 and j["pid"] and j["status"] == "running",
+            60,
+            "the second attempt",
+        )
+        assert again["worker"] != running["worker"]
+        client.post(f"/api/jobs/{ablation['job_id']}/cancel")
