@@ -230,7 +230,8 @@ def _stop_when_orphaned(parent: int, stop: threading.Event) -> None:
 
 
 class WorkerPool:
-    """The worker processes of a service; a process that dies is replaced."""
+    """The worker processes of a service; a process that dies (not one that was told to stop,
+    which exits with 0) is replaced."""
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
@@ -261,6 +262,8 @@ class WorkerPool:
             now = time.monotonic()
             for i, slot in enumerate(self._slots):
                 if slot.process.is_alive() or self._stop.is_set():
+                    continue
+                if slot.process.exitcode in (0, -signal.SIGTERM):  # told to stop (e.g. a group SIGTERM)
                     continue
                 if slot.restart_at is None:
                     quick = now - slot.started < RESTART_QUICK_S

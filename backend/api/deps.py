@@ -6,7 +6,7 @@ import secrets
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Header, HTTPException, Request, status
+from fastapi import Depends, Header, HTTPException, Path, Query, Request, status
 from sqlalchemy import Engine
 from sqlmodel import Session
 
@@ -33,6 +33,13 @@ def get_write_session(engine: Annotated[Engine, Depends(get_engine)]) -> Iterato
     with Session(engine.execution_options(sqlite_immediate=True), expire_on_commit=False) as session:
         yield session
 
+
+SQL_INT_MAX = 2**63 - 1
+"""The largest integer SQLite stores; larger ids and seeds are refused with 422, not a 500."""
+IdPath = Annotated[int, Path(ge=0, le=SQL_INT_MAX)]
+IdQuery = Annotated[int | None, Query(ge=0, le=SQL_INT_MAX)]
+Limit = Annotated[int, Query(ge=1, le=1000)]
+Offset = Annotated[int, Query(ge=0, le=SQL_INT_MAX)]
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_session)]

@@ -6,7 +6,7 @@ from fastapi import APIRouter, status
 from sqlmodel import Session, col, select
 
 from backend import crud
-from backend.api.deps import SessionDep, SettingsDep, TokenDep, WriteSessionDep
+from backend.api.deps import IdPath, Limit, Offset, SessionDep, SettingsDep, TokenDep, WriteSessionDep
 from backend.models import Ablation, AblationCreate, AblationPublic, Job
 
 router = APIRouter(prefix="/ablations", tags=["ablations"])
@@ -33,11 +33,11 @@ def create_ablation(body: AblationCreate, session: WriteSessionDep, settings: Se
 
 
 @router.get("")
-def list_ablations(session: SessionDep, limit: int = 50, offset: int = 0) -> list[AblationPublic]:
+def list_ablations(session: SessionDep, limit: Limit = 50, offset: Offset = 0) -> list[AblationPublic]:
     rows = session.exec(select(Ablation).order_by(col(Ablation.id).desc()).offset(offset).limit(limit)).all()
     return [_public(session, a) for a in rows]
 
 
 @router.get("/{ablation_id}")
-def get_ablation(ablation_id: int, session: SessionDep) -> AblationPublic:
+def get_ablation(ablation_id: IdPath, session: SessionDep) -> AblationPublic:
     return _public(session, crud.get_ablation(session, ablation_id))

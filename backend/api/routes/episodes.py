@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Query
 from sqlmodel import col, select
 
-from backend.api.deps import SessionDep, SettingsDep
+from backend.api.deps import SQL_INT_MAX, SessionDep, SettingsDep
 from backend.errors import NotFound
 from backend.models import BenchResult, Episode, EpisodePublic, EpisodesPublic
 
@@ -26,7 +27,9 @@ def recording_url(runs_dir: Path, recording: str | None) -> str | None:
 
 
 @router.get("")
-def list_episodes(result: int, session: SessionDep, settings: SettingsDep) -> EpisodesPublic:
+def list_episodes(
+    result: Annotated[int, Query(ge=0, le=SQL_INT_MAX)], session: SessionDep, settings: SettingsDep
+) -> EpisodesPublic:
     if session.get(BenchResult, result) is None:
         raise NotFound("result", result)
     rows = session.exec(select(Episode).where(Episode.result_id == result).order_by(col(Episode.id))).all()

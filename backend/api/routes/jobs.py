@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Query
+from fastapi import APIRouter
 from fastapi.responses import PlainTextResponse
 
 from backend import crud, queue
-from backend.api.deps import SessionDep, SettingsDep, TokenDep, WriteSessionDep
+from backend.api.deps import (
+    IdPath,
+    IdQuery,
+    Limit,
+    Offset,
+    SessionDep,
+    SettingsDep,
+    TokenDep,
+    WriteSessionDep,
+)
 from backend.models import JobKind, JobPublic, JobsPublic, JobStatus
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -22,9 +29,9 @@ def list_jobs(
     session: SessionDep,
     status: JobStatus | None = None,
     kind: JobKind | None = None,
-    ablation: int | None = None,
-    limit: Annotated[int, Query(ge=1, le=1000)] = 200,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    ablation: IdQuery = None,
+    limit: Limit = 200,
+    offset: Offset = 0,
 ) -> JobsPublic:
     jobs, total = crud.list_jobs(
         session, status=status, kind=kind, ablation=ablation, limit=limit, offset=offset
@@ -33,13 +40,13 @@ def list_jobs(
 
 
 @router.get("/{job_id}")
-def get_job(job_id: int, session: SessionDep) -> JobPublic:
+def get_job(job_id: IdPath, session: SessionDep) -> JobPublic:
     return crud.job_public(session, [queue.get(session, job_id)])[0]
 
 
 @router.get("/{job_id}/log", response_class=PlainTextResponse)
 def get_log(
-    job_id: int, session: SessionDep, settings: SettingsDep, offset: Annotated[int, Query(ge=0)] = 0
+    job_id: IdPath, session: SessionDep, settings: SettingsDep, offset: Offset = 0
 ) -> PlainTextResponse:
     """The job's log from byte ``offset`` (the worker's lines, then the step's own output); the
     ``X-Log-Size`` header gives the offset to ask for next."""
@@ -54,7 +61,7 @@ def get_log(
 
 
 @router.post("/{job_id}/cancel", dependencies=[TokenDep])
-def cancel_job(job_id: int, session: WriteSessionDep) -> JobPublic:
+def cancel_job(job_id: IdPath, session: WriteSessionDep) -> JobPublic:
     """Cancel a job: a queued one at once; a running one's process is killed by its worker within
     a heartbeat, and then it says ``cancelled``. An ablation cancels its unfinished steps."""
     job = crud.cancel_job(session, job_id)

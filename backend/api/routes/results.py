@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query
 
 from backend import crud
-from backend.api.deps import SessionDep
+from backend.api.deps import SQL_INT_MAX, IdPath, IdQuery, SessionDep
 from backend.errors import InvalidRequest, NotFound
 from backend.models import BenchResult, BenchResultPublic, ResultsPublic
 
@@ -28,12 +30,12 @@ def results_table(
     session: SessionDep,
     variant: str | None = None,
     budget: float | None = None,
-    seed: int | None = None,
+    seed: Annotated[int | None, Query(ge=-SQL_INT_MAX, le=SQL_INT_MAX)] = None,
     suite: str | None = None,
     refurbish: str | None = None,
     wp_noise: float | None = None,
     table: str | None = None,
-    ablation: int | None = None,
+    ablation: IdQuery = None,
 ) -> ResultsPublic:
     """Cells of variant x budget x suite (and Table 3's refurbish x wp_noise): mean and sample std
     of the success rate over the runs (seeds) behind the cell, with the runs. ``refurbish=none``
@@ -54,7 +56,7 @@ def results_table(
 
 
 @router.get("/{result_id}")
-def get_result(result_id: int, session: SessionDep) -> BenchResultPublic:
+def get_result(result_id: IdPath, session: SessionDep) -> BenchResultPublic:
     row = session.get(BenchResult, result_id)
     if row is None:
         raise NotFound("result", result_id)
