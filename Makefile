@@ -4,13 +4,17 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench clean
+.PHONY: serve demo test test-slow lint bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
+
+# API + workers + dashboard at http://127.0.0.1:8000 (OpenAPI at /docs); LBW_* variables configure it.
+serve: $(STAMP)
+	$(BIN)/lbw serve
 
 demo: $(STAMP)
 	$(BIN)/lbw figure town --town Town01 --out runs/town01.png
@@ -24,7 +28,7 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
 
 lint: $(STAMP)
-	$(BIN)/ruff check lbw tests benchmarks scripts
+	$(BIN)/ruff check lbw backend tests benchmarks scripts
 	$(BIN)/mypy
 
 bench: $(STAMP)

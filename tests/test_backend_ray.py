@@ -47,7 +47,9 @@ def test_an_ablation_runs_as_ray_tasks_and_a_cancel_stops_one(tmp_path, monkeypa
         first = ablation["jobs"][0]["id"]
         assert "ray task on" in client.get(f"/api/jobs/{first}/log").text  # the log came back
         # a long collect step, cancelled while it drives: ray.cancel(force=True) stops it
-        long = client.post("/api/ablations", json={"spec": {**TINY, "budgets": [5.0], "expert": False}}).json()
+        long = client.post(
+            "/api/ablations", json={"spec": {**TINY, "budgets": [5.0], "expert": False}}
+        ).json()
         collect = next(j for j in long["jobs"] if j["kind"] == "collect")
         _wait_for(client, collect["id"], lambda j: j["message"].startswith("driving"), 120)
         client.post(f"/api/jobs/{collect['id']}/cancel")
