@@ -1,0 +1,72 @@
+// The REST API under /api: one fetch wrapper whose errors carry the API's message.
+
+export class ApiError extends Error {
+  constructor(status, message, body) {
+    super(message);
+    this.status = status;
+    this.body = body;
+  }
+}
+
+const listeners = new Set();
+/** Called with (ok: boolean, error) after every request: the header shows whether the API is up. */
+export function onReachability(fn) {
+  listeners.add(fn);
+}
+
+function notify(ok, err) {
+  for (const fn of listeners) fn(ok, err);
+}
+
+export function token() {
+  try {
+    return localStorage.getItem("lbw.token") || "";
+  } catch {
+    return "";
+  }
+}
+
+/** The message of an error response: FastAPI's 422 list, our {"message"}, or {"detail": "..."} */
+export function messageOf(status, body, text) {
+  if (body && typeof body.message === "string") return body.message;
+  if (body && typeof body.detail === "string") return body.detail;
+  if (body && Array.isArray(body.detail)) {
+    return body.detail.map((d) => `${(d.loc || []).filter((p) => p !== "body").join(".")}: ${d.msg}`).join("; ");
+  }
+  return text || `HTTP ${status}`;
+}
+
+export async function request(method, path, { body, params, raw } = {}) {
+  const url = new URL(`/api${path}`, location.origin);
+  for (const [k, v] of Object.entries(params || {})) {
+    if (v !== undefined && v !== null && v !== "") url.searchParams.set(k, v);
+  }
+  const headers = { Accept: "application/json" };
+  if (body !== undefined) headers["Content-Type"] = "application/json";
+  if (method !== "GET" && token()) headers.Authorization = `Bearer ${token()}`;
+  let res;
+  try {
+    res = await fetch(url, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
+  } catch (e) {
+    const err = new ApiError(0, `Cannot reach the API at ${location.origin}/api (${e.message}). Is "make serve" running?`);
+    notify(false, err);
+    throw err;
+  }
+  notify(true);
+  if (raw) return res;
+  const text = await res.text();
+  let data = null;
+  try {
+    data = text ? JSON.parse(text) : null;
+  } catch {
+    data = null;
+  }
+  if (!res.ok) throw new ApiError(res.status, messageOf(res.status, data, text), data);
+  return data;
+}
+
+export const api = {
+  get: (path, params) => request("GET", path, { params }),
+  post: (path, body) => request("POST", path, { body }),
+  raw: (path, params) => request("GET", path, { params, raw: true }),
+};

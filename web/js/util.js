@@ -1,0 +1,111 @@
+// Small helpers shared by the pages: element building, formatting, persistent settings, stats.
+
+/** h("div", {class: "x", onclick: f}, child, "text", [more]) -> HTMLElement */
+export function h(tag, attrs = {}, ...children) {
+  const ns = tag.startsWith("svg:") ? "http://www.w3.org/2000/svg" : null;
+  const el = ns ? document.createElementNS(ns, tag.slice(4)) : document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (v === undefined || v === null || v === false) continue;
+    if (k.startsWith("on") && typeof v === "function") el.addEventListener(k.slice(2), v);
+    else if (k === "text") el.textContent = v;
+    else if (k === "dataset") Object.assign(el.dataset, v);
+    else if (k === "value" && !ns) el.value = v;
+    else if (k === "checked" && !ns) el.checked = !!v;
+    else el.setAttribute(k, v === true ? "" : String(v));
+  }
+  append(el, children);
+  return el;
+}
+
+function append(el, children) {
+  for (const c of children) {
+    if (c === null || c === undefined || c === false) continue;
+    if (Array.isArray(c)) append(el, c);
+    else el.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  }
+}
+
+export function clear(el) {
+  while (el.firstChild) el.firstChild.remove();
+  return el;
+}
+
+/** Settings that survive a reload, under "lbw.<key>". */
+export const store = {
+  get(key, fallback) {
+    try {
+      const raw = localStorage.getItem(`lbw.${key}`);
+      return raw === null ? fallback : JSON.parse(raw);
+    } catch {
+      return fallback;
+    }
+  },
+  set(key, value) {
+    try {
+      localStorage.setItem(`lbw.${key}`, JSON.stringify(value));
+    } catch {
+      /* private mode or full storage: settings just do not persist */
+    }
+  },
+};
+
+/** Mean and population std of success % over runs, rounded as the API (and lbw.tables) rounds. */
+export function stats(runs) {
+  const pct = runs.filter((r) => r.success_rate !== null && r.success_rate !== undefined)
+    .map((r) => 100 * r.success_rate);
+  if (!pct.length) return { mean: null, std: null, n: 0 };
+  const mean = pct.reduce((a, b) => a + b, 0) / pct.length;
+  const variance = pct.reduce((a, b) => a + (b - mean) ** 2, 0) / pct.length;
+  return { mean: round1(mean), std: round1(Math.sqrt(variance)), n: pct.length };
+}
+
+export const round1 = (x) => Math.round(x * 10) / 10;
+export const fmt1 = (x) => (x === null || x === undefined ? "–" : (Math.round(x * 10) / 10).toFixed(1));
+export const pct = (x) => (x === null || x === undefined ? "–" : `${(100 * x).toFixed(1)}`);
+export const fmtBudget = (b) => (b === null || b === undefined ? "–" : `${+b} min`);
+export const fmtBeta = (b) => (b === null || b === undefined ? "none" : String(+b));
+
+export function fmtTime(iso) {
+  if (!iso) return "–";
+  const d = new Date(iso.endsWith("Z") || iso.includes("+") ? iso : `${iso}Z`);
+  return d.toLocaleString(undefined, { hour12: false });
+}
+
+export function fmtDuration(startIso, endIso) {
+  if (!startIso) return "–";
+  const parse = (s) => new Date(s.endsWith("Z") || s.includes("+") ? s : `${s}Z`).getTime();
+  const s = Math.max(0, ((endIso ? parse(endIso) : Date.now()) - parse(startIso)) / 1000);
+  if (s < 60) return `${s.toFixed(0)} s`;
+  if (s < 3600) return `${Math.floor(s / 60)} min ${Math.round(s % 60)} s`;
+  return `${Math.floor(s / 3600)} h ${Math.round((s % 3600) / 60)} min`;
+}
+
+/** Distinct values of a key, sorted (numbers numerically, null last). */
+export function distinct(rows, key) {
+  const vals = [...new Set(rows.map((r) => r[key]))];
+  return vals.sort((a, b) => {
+    if (a === null || a === undefined) return 1;
+    if (b === null || b === undefined) return -1;
+    return typeof a === "number" && typeof b === "number" ? a - b : String(a).localeCompare(String(b));
+  });
+}
+
+export function badge(status) {
+  return h("span", { class: `badge ${status}`, text: status });
+}
+
+export function progressBar(value, status, label) {
+  const v = Math.max(0, Math.min(1, value || 0));
+  return h("div", {
+    class: `progress ${status || ""}`, role: "progressbar", "aria-valuemin": 0, "aria-valuemax": 100,
+    "aria-valuenow": Math.round(100 * v), "aria-label": label || "progress",
+  }, h("span", { style: `width:${(100 * v).toFixed(1)}%` }));
+}
+
+export function emptyState(title, ...body) {
+  return h("div", { class: "empty" }, h("strong", { text: title }), ...body);
+}
+
+export function errorBox(err) {
+  return h("div", { class: "alert error", role: "alert" }, err && err.message ? err.message : String(err));
+}
