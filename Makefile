@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: serve demo test test-slow lint bench clean
+.PHONY: serve demo test test-fast test-slow lint bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -21,7 +21,12 @@ demo: $(STAMP)
 	$(BIN)/lbw sim-bench --town Town01 --traffic regular --seconds 60
 	$(BIN)/lbw expert --suite nc-regular --town Town02 --episodes 5
 
+# the default suite, then the dashboard in headless Chromium (skipped, with the reason, without chromium)
 test: $(STAMP)
+	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m browser -rs
+
+test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 test-slow: $(STAMP)
