@@ -24,6 +24,7 @@ from backend.api.main import api_router
 from backend.core.config import Settings, get_settings
 from backend.db import init_db, make_engine
 from backend.errors import Conflict, ExecutorError, InvalidRequest, NotFound
+from backend.read_cache import ReadCache, sqlite_file
 from backend.worker import WorkerPool
 
 log = logging.getLogger(__name__)
@@ -69,6 +70,8 @@ def create_app(
     )
     app.include_router(api_router, prefix="/api")
     _add_error_handlers(app)
+    if engine is None:  # tests that pass an in-memory engine read uncached
+        app.add_middleware(ReadCache, database=sqlite_file(settings.database_url))
     if (WEB_DIR / "index.html").is_file():
         app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
     return app

@@ -27,6 +27,7 @@ log = logging.getLogger(__name__)
 PROGRESS_EVERY_S = 0.25
 """The child sends at most one progress message this often [s]."""
 KILL_WAIT_S = 5.0
+JOB_NICENESS = 10  # job processes run below the API (nice), so polls stay fast on busy cores
 
 
 class LocalRunning:
@@ -110,6 +111,7 @@ class LocalExecutor:
 def job_main(kind: str, params: dict, conn: Connection, log_path: str, parent: int, threads: int) -> None:
     """Entry point of a job process: run one pipeline step, report through ``conn``."""
     os.setpgrp()
+    os.nice(JOB_NICENESS)  # batch work yields the cores to the API's requests
     _watch_parent(parent)
     _log_to(Path(log_path))
     os.environ["OMP_NUM_THREADS"] = str(threads)
