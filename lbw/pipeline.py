@@ -93,6 +93,9 @@ class AblationSpec(BaseModel):
     validate_models: bool = Field(default=True, description="measure val_l1 on the Town02 collection")
     expert: bool = Field(default=True, description="also bench the expert: the reference row")
     bench_seed: int = 0
+    record_episodes: int = Field(
+        default=2, ge=0, description="Rerun recordings of each bench's first N episodes"
+    )
     adaptation_minutes: float = Field(default=10.0, gt=0, description="Town03 data for the t3 suites")
     adaptation_samples: int = Field(default=50_000, ge=1, description="fine-tuning samples per model")
     noise_study: NoiseStudy | None = None
@@ -267,6 +270,7 @@ def expand(spec: AblationSpec) -> list[Step]:
     if spec.expert:
         for suite in spec.suites:
             p = {"model": EXPERT, "suite": suite, "seed": spec.bench_seed, "episodes": spec.episodes}
+            p["record"] = spec.record_episodes
             add(
                 _bench_step(
                     p, None, {"variant": EXPERT, "suite": suite, "table": "expert"}, f"bench expert {suite}"
@@ -284,6 +288,7 @@ def _add_bench(
     suite: str,
 ) -> None:
     p = {"model": train, "suite": suite, "seed": spec.bench_seed, "episodes": spec.episodes}
+    p["record"] = spec.record_episodes
     label = f"bench {train['variant']} {tags['budget']:g} min s{tags['seed']} {suite}"
     add(_bench_step(p, model_key, {**tags, "suite": suite}, label))
 
@@ -320,9 +325,8 @@ def is_done(step: Step) -> bool:
     if step.kind == StepKind.TRAIN:
         return (model_dir(step.key) / "meta.json").is_file()
     cfg = bench_config(step.params)
-    return (
-        cfg.model == EXPERT or (model_dir(_train_key(step.params["model"])) / "meta.json").is_file()
-    ) and bench_done(cfg)
+    trained = cfg.model == EXPERT or (model_dir(_train_key(step.params["model"])) / "meta.json").is_file()
+    return trained and bench_done(cfg, int(step.params.get("record", 0)))
 
 
 def run_step(kind: str, params: dict[str, Any], on_progress: Progress | None = None) -> dict[str, Any]:
@@ -337,7 +341,7 @@ def run_step(kind: str, params: dict[str, Any], on_progress: Progress | None = N
         data = read_dataset(dataset_path(collect_config(params["data"])))
         val = read_dataset(dataset_path(VALIDATION)) if params["validate"] else None
         return train(train_config(params), data, val=val, on_progress=on_progress).summary()
-    result = bench(bench_config(params), on_progress=on_progress)
+    result = bench(bench_config(params), record_first=int(params.get("record", 0)), on_progress=on_progress)
     return {**result.summary(), "episode_results": [r.to_json() for r in result.episodes]}
 
 

@@ -55,3 +55,15 @@ def test_bench_errors_name_the_problem(tmp_path) -> None:
         bench(BenchConfig(model=str(tmp_path / "nothing"), suite="nc-empty"))
     with pytest.raises(ValueError, match="unknown suite"):
         bench(BenchConfig(model="expert", suite="nc-foggy"))
+
+
+def test_record_first_records_only_the_first_episodes_once(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("LBW_RUNS_DIR", str(tmp_path))
+    config = BenchConfig(model="expert", suite="nc-empty", episodes=3, max_seconds=2.0)
+    plain = bench(config)
+    assert all(r.recording is None for r in plain.episodes) and not is_done(config, record_first=1)
+    recorded = bench(config, record_first=1)
+    assert recorded.meta["reused_episodes"] == 2  # only the first episode ran again
+    assert recorded.episodes[0].recording is not None and recorded.episodes[1].recording is None
+    assert [r.outcome for r in recorded.episodes] == [r.outcome for r in plain.episodes]
+    assert is_done(config, record_first=1) and bench(config, record_first=1).reused

@@ -142,15 +142,21 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
+def _has_recording(folder: Path, spec: EpisodeSpec) -> bool:
+    result = _read_episode(_episode_file(folder, spec))
+    return result is not None and result.recording is not None and Path(result.recording).is_file()
+
+
 def _run_share(
     config: BenchConfig,
     specs: list[EpisodeSpec],
     folder: str,
     batch: int,
-    record: bool,
+    recorded: frozenset[str],
     on_done: Callable[[], None] | None = None,
 ) -> int:
-    """One worker's episodes; each result is written the moment it finishes."""
+    """One worker's episodes (those in ``recorded`` with a Rerun recording); each result is
+    written the moment it finishes."""
     import torch
 
     from lbw.bench.episode import run_episodes
@@ -158,7 +164,6 @@ def _run_share(
     torch.set_num_threads(1)
     out = Path(folder)
     policy = _policy(config)
-    extra: dict[str, Any] = {"record_dir": out / "recordings"} if record else {}
 
     def store(result: EpisodeResult) -> None:
         spec = EpisodeSpec(result.suite, result.town, result.route, result.traffic_seed)
@@ -166,15 +171,21 @@ def _run_share(
         if on_done is not None:
             on_done()
 
-    run_episodes(
-        specs,
-        policy,
-        batch=batch,
-        seed=config.seed,
-        max_seconds=config.max_seconds,
-        on_result=store,
-        **extra,
-    )
+    with_rec = [s for s in specs if s.id in recorded]
+    for group, extra in (
+        (with_rec, {"record_dir": out / "recordings"}),
+        ([s for s in specs if s.id not in recorded], {}),
+    ):
+        if group:
+            run_episodes(
+                group,
+                policy,
+                batch=batch,
+                seed=config.seed,
+                max_seconds=config.max_seconds,
+                on_result=store,
+                **extra,
+            )
     return len(specs)
 
 
@@ -183,7 +194,7 @@ def _run_inline(
     specs: list[EpisodeSpec],
     folder: Path,
     batch: int,
-    record: bool,
+    record: frozenset[str],
     on_done: Callable[[], None],
 ) -> None:
     import torch
@@ -209,16 +220,20 @@ def bench(
     workers: int = 1,
     batch: int = 8,
     record: bool = False,
+    record_first: int = 0,
     on_progress: Progress | None = None,
 ) -> BenchResult:
     """Run ``config``'s episodes over ``workers`` processes, reusing every episode already in the
-    folder (``record`` reruns them all, to record them)."""
+    folder. ``record`` records every episode (rerunning them all); ``record_first`` the first N,
+    rerunning only those whose recording is missing."""
     report = on_progress or (lambda f, m: None)
     specs = config.specs()  # suite and town errors surface before any work
     folder = bench_path(config)
     (folder / "episodes").mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    done = set() if record else {s.id for s in specs if _read_episode(_episode_file(folder, s))}
+    wanted = specs if record else specs[: max(0, record_first)]
+    recorded = frozenset(s.id for s in wanted if record or not _has_recording(folder, s))
+    done = {s.id for s in specs if s.id not in recorded and _read_episode(_episode_file(folder, s))}
     todo = [s for s in specs if s.id not in done]
     n_workers = max(1, min(workers, len(todo)))
     report(len(done) / len(specs), f"{len(done)}/{len(specs)} episodes done")
@@ -229,14 +244,14 @@ def bench(
             finished[0] += 1
             report(finished[0] / len(specs), f"{finished[0]}/{len(specs)} episodes done")
 
-        _run_inline(config, todo, folder, batch, record, one_more)
+        _run_inline(config, todo, folder, batch, recorded, one_more)
     elif todo:
         _run_pool(
             config,
             todo,
             folder,
             batch,
-            record,
+            recorded,
             n_workers,
             lambda n: report(n / len(specs), f"{n}/{len(specs)} episodes done"),
         )
@@ -268,7 +283,7 @@ def _run_pool(
     specs: list[EpisodeSpec],
     folder: Path,
     batch: int,
-    record: bool,
+    record: frozenset[str],
     n_workers: int,
     on_count: Callable[[int], None],
 ) -> None:
@@ -284,10 +299,13 @@ def _run_pool(
             f.result()  # a worker's error surfaces here
 
 
-def is_done(config: BenchConfig) -> bool:
-    """Every episode of ``config`` has a stored result."""
+def is_done(config: BenchConfig, record_first: int = 0) -> bool:
+    """Every episode of ``config`` has a stored result (and the first ``record_first`` a
+    recording)."""
     try:
         folder = bench_path(config)
-        return all(_read_episode(_episode_file(folder, s)) for s in config.specs())
+        specs = config.specs()
+        recorded = all(_has_recording(folder, s) for s in specs[: max(0, record_first)])
+        return recorded and all(_read_episode(_episode_file(folder, s)) for s in specs)
     except BenchError:
         return False
