@@ -100,7 +100,7 @@ function episodeCard(ep, result) {
     h("div", { class: "body" },
       h("div", { class: "title" }, ep.episode),
       h("div", {}, badge(ep.outcome), " ", h("span", { class: "muted" }, ep.reason || "")),
-      h("div", { class: "small muted" }, `route ${pct(ep.route_completion)} % · ${ep.km_driven ?? "–"} km`
+      h("div", { class: "small muted" }, `route ${pct(ep.route_completion)} % · ${ep.km_driven == null ? "–" : Number(ep.km_driven).toFixed(2)} km`
         + `${collisions ? ` · collisions: ${collisions}` : ""}${ep.red_lights ? ` · red lights ${ep.red_lights}` : ""}`),
       ep.recording_url ? h("div", { class: "actions" },
         h("a", { class: "btn", href: viewer }, "Open in viewer"),

@@ -25,7 +25,7 @@ const RUN_COLUMNS = [
   ["collision_rate", "Collision %", (r) => pct(r.collision_rate), true],
   ["timeout_rate", "Timeout %", (r) => pct(r.timeout_rate), true],
   ["route_completion", "Route %", (r) => pct(r.route_completion), true],
-  ["km_driven", "km", (r) => r.km_driven ?? "–", true],
+  ["km_driven", "km", (r) => (r.km_driven == null ? "–" : Number(r.km_driven).toFixed(2)), true],
   ["episodes", "Episodes", (r) => r.episodes, true],
   ["wall_s", "Wall [s]", (r) => r.wall_s ?? "–", true],
   ["created_at", "Finished", (r) => fmtTime(r.created_at)],
