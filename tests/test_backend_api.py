@@ -241,6 +241,7 @@ def test_artifacts_are_confined_to_runs(client, runs, tmp_path) -> None:
         "lbw.db",
         "bench%5c..%5c..%5csecret.txt",
         "nothing/here",
+        "x" * 300,  # longer than a file name may be (the fuzz run found it)
     ):
         r = client.get(f"/api/artifacts/{bad}")
         assert r.status_code == 404, bad

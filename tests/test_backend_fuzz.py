@@ -23,7 +23,13 @@ def test_no_request_from_the_schema_gets_a_server_error(tmp_path) -> None:
             operation = result.ok()
 
             @given(case=operation.as_strategy())
-            @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+            @settings(
+                max_examples=25,
+                deadline=None,
+                suppress_health_check=list(HealthCheck),
+                database=None,
+                derandomize=True,  # the same requests every run: CI is reproducible
+            )
             def fuzz(case) -> None:
                 response = case.call()
                 assert response.status_code < 500, (case.method, case.formatted_path, response.text[:500])

@@ -20,8 +20,12 @@ def confined(root: Path, rel: str) -> Path:
     if not rel or "\x00" in rel or "\\" in rel or pure.is_absolute() or ".." in pure.parts:
         raise NotFound("artifact", rel)
     base = root.resolve()
-    path = (base / pure).resolve()
-    if not path.is_relative_to(base) or not path.is_file() or path.name.startswith("lbw.db"):
+    try:
+        path = (base / pure).resolve()
+        found = path.is_relative_to(base) and path.is_file() and not path.name.startswith("lbw.db")
+    except OSError:  # a name the file system refuses (too long, ...) names no artifact
+        found = False
+    if not found:
         raise NotFound("artifact", rel)
     return path
 
