@@ -451,9 +451,10 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         _cell(page, "expert", None, "nc-empty").click()
         page.click("#cell-episodes")
         page.wait_for_selector("article.episode")
-        # the seeded recorded run, and the tiny ablation's expert run when it finished (not recorded)
+        # the seeded recorded run, and the tiny ablation's expert run when it finished (its first
+        # episodes recorded too: AblationSpec.record_episodes)
         cards = page.locator("article.episode:has(a[download])")
-        assert cards.count() == seeded.recorded_episodes
+        assert seeded.recorded_episodes <= cards.count() <= seeded.recorded_episodes + 1
         page.wait_for_function(
             "() => [...document.querySelectorAll('article.episode img')]"
             ".every(i => i.complete && i.naturalWidth > 0)",
