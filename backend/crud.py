@@ -8,7 +8,6 @@ a second job of the same step (another ablation, a retry after a lost worker) ad
 from __future__ import annotations
 
 import logging
-import statistics
 from collections import defaultdict
 from dataclasses import dataclass
 from datetime import datetime
@@ -35,6 +34,7 @@ from backend.models import (
     utcnow,
 )
 from lbw import pipeline
+from lbw.tables import success_cell
 
 log = logging.getLogger(__name__)
 
@@ -344,9 +344,10 @@ def results_table(session: Session, f: ResultFilter) -> ResultsPublic:
 
 
 def _cell(key: tuple, rows: list[BenchResult]) -> ResultCell:
-    """Success % over the runs, as ``lbw.tables`` computes it (population std, 0 for one run)."""
+    """Success % over the runs, computed by ``lbw.tables.success_cell`` as the CLI's tables are."""
     table, variant, budget, suite, refurbish, wp_noise = key
-    pct = [100.0 * r.success_rate for r in rows if r.success_rate is not None]
+    rates = [r.success_rate for r in rows if r.success_rate is not None]
+    cell = success_cell(rates) if rates else {"mean": None, "std": None, "n": 0}
     return ResultCell(
         table=table,
         variant=variant,
@@ -354,8 +355,8 @@ def _cell(key: tuple, rows: list[BenchResult]) -> ResultCell:
         suite=suite,
         refurbish=refurbish,
         wp_noise=wp_noise,
-        mean=round(statistics.fmean(pct), 1) if pct else None,
-        std=round(statistics.pstdev(pct), 1) if pct else None,
-        n=len(pct),
+        mean=cell["mean"],
+        std=cell["std"],
+        n=cell["n"],
         runs=[BenchResultPublic.model_validate(r) for r in rows],
     )

@@ -52,7 +52,8 @@ PAPER_TABLE2 = {  # Town03 after adaptation, NC-R / NC-D / OB
 }
 
 
-def _cell(rates: list[float]) -> dict[str, Any]:
+def success_cell(rates: list[float]) -> dict[str, Any]:
+    """``{"mean", "std", "n"}`` of success rates (0..1) in percent: population std, 0 for one run."""
     pct = [100.0 * r for r in rates]
     std = statistics.pstdev(pct) if len(pct) > 1 else 0.0
     return {"mean": round(statistics.fmean(pct), 1), "std": round(std, 1), "n": len(pct)}
@@ -84,7 +85,7 @@ def tables(steps: list[Step], results: dict[str, dict[str, Any]]) -> dict[str, A
         node = out[key[0]]
         for part in key[1:-1]:
             node = node.setdefault(part, {})
-        node[key[-1]] = _cell(rates)
+        node[key[-1]] = success_cell(rates)
     return out
 
 

@@ -37,7 +37,7 @@ def results_table(
     table: str | None = None,
     ablation: IdQuery = None,
 ) -> ResultsPublic:
-    """Cells of variant x budget x suite (and Table 3's refurbish x wp_noise): mean and sample std
+    """Cells of variant x budget x suite (and Table 3's refurbish x wp_noise): mean and population std
     of the success rate over the runs (seeds) behind the cell, with the runs. ``refurbish=none``
     keeps the rows without refurbishment."""
     beta, no_beta = _beta(refurbish)
