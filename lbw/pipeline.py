@@ -269,13 +269,8 @@ def expand(spec: AblationSpec) -> list[Step]:
                 _add_bench(add, spec, tuned, tuned_key, {**tags, "table": "table2"}, suite)
     if spec.expert:
         for suite in spec.suites:
-            p = {"model": EXPERT, "suite": suite, "seed": spec.bench_seed, "episodes": spec.episodes}
-            p["record"] = spec.record_episodes
-            add(
-                _bench_step(
-                    p, None, {"variant": EXPERT, "suite": suite, "table": "expert"}, f"bench expert {suite}"
-                )
-            )
+            tags = {"variant": EXPERT, "suite": suite, "table": "expert"}
+            add(_bench_step(_bench_params(spec, EXPERT, suite), None, tags, f"bench expert {suite}"))
     return list(steps.values())
 
 
@@ -287,10 +282,19 @@ def _add_bench(
     tags: dict[str, Any],
     suite: str,
 ) -> None:
-    p = {"model": train, "suite": suite, "seed": spec.bench_seed, "episodes": spec.episodes}
-    p["record"] = spec.record_episodes
     label = f"bench {train['variant']} {tags['budget']:g} min s{tags['seed']} {suite}"
-    add(_bench_step(p, model_key, {**tags, "suite": suite}, label))
+    add(_bench_step(_bench_params(spec, train, suite), model_key, {**tags, "suite": suite}, label))
+
+
+def _bench_params(spec: AblationSpec, model: dict[str, Any] | str, suite: str) -> dict[str, Any]:
+    """A bench step's params: the model's train params (or "expert") on ``suite``."""
+    return {
+        "model": model,
+        "suite": suite,
+        "seed": spec.bench_seed,
+        "episodes": spec.episodes,
+        "record": spec.record_episodes,
+    }
 
 
 def _grid(spec: AblationSpec) -> list[tuple[Variant, float, int, float | None, float]]:
