@@ -67,3 +67,14 @@ def test_record_first_records_only_the_first_episodes_once(tmp_path, monkeypatch
     assert recorded.episodes[0].recording is not None and recorded.episodes[1].recording is None
     assert [r.outcome for r in recorded.episodes] == [r.outcome for r in plain.episodes]
     assert is_done(config, record_first=1) and bench(config, record_first=1).reused
+
+
+def test_pool_progress_counts_only_this_runs_episodes(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("LBW_RUNS_DIR", str(tmp_path))
+    folder = bench(BenchConfig(model="expert", suite="nc-empty", episodes=3, max_seconds=2.0)).path
+    for f in sorted((folder / "episodes").glob("*.json"))[:2]:
+        f.unlink()  # the third episode's file stays: not part of the next run
+    seen: list[float] = []
+    config = BenchConfig(model="expert", suite="nc-empty", episodes=2, max_seconds=2.0)
+    bench(config, workers=2, on_progress=lambda f, m: seen.append(f))
+    assert seen[0] == 0.0 and seen[-1] == 1.0 and max(seen) <= 1.0

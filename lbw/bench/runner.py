@@ -147,6 +147,13 @@ def _has_recording(folder: Path, spec: EpisodeSpec) -> bool:
     return result is not None and result.recording is not None and Path(result.recording).is_file()
 
 
+def _written_since(path: Path, since: float) -> bool:
+    try:
+        return path.stat().st_mtime >= since
+    except OSError:
+        return False
+
+
 def _run_share(
     config: BenchConfig,
     specs: list[EpisodeSpec],
@@ -246,15 +253,13 @@ def bench(
 
         _run_inline(config, todo, folder, batch, recorded, one_more)
     elif todo:
-        _run_pool(
-            config,
-            todo,
-            folder,
-            batch,
-            recorded,
-            n_workers,
-            lambda n: report(n / len(specs), f"{n}/{len(specs)} episodes done"),
-        )
+        started = time.time()
+
+        def count() -> None:  # this run's episodes: files of others in the folder do not count
+            n = len(done) + sum(_written_since(_episode_file(folder, s), started) for s in todo)
+            report(n / len(specs), f"{n}/{len(specs)} episodes done")
+
+        _run_pool(config, todo, folder, batch, recorded, n_workers, count)
     results = [_read_episode(_episode_file(folder, s)) for s in specs]
     missing = [s.id for s, r in zip(specs, results, strict=True) if r is None]
     if missing:
@@ -285,7 +290,7 @@ def _run_pool(
     batch: int,
     record: frozenset[str],
     n_workers: int,
-    on_count: Callable[[int], None],
+    on_count: Callable[[], None],
 ) -> None:
     shares = [specs[k::n_workers] for k in range(n_workers)]
     spawn = multiprocessing.get_context("spawn")  # forking a process that ran torch can hang
@@ -294,7 +299,7 @@ def _run_pool(
         pending = set(futures)
         while pending:
             _, pending = wait(pending, timeout=1.0)
-            on_count(len(list((folder / "episodes").glob("*.json"))))
+            on_count()
         for f in futures:
             f.result()  # a worker's error surfaces here
 
