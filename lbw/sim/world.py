@@ -172,10 +172,14 @@ class World:
         self.ego_prev_front = self._front(0) if self.has_ego else None
 
     # -- set-up ----------------------------------------------------------------------------------
+    def _road_lanes_in(self, allowed: frozenset[int] | None) -> list[int]:
+        """The road lanes, or those of them in ``allowed`` (a confined vehicle's)."""
+        return self._road_lanes if allowed is None else [k for k in self._road_lanes if k in allowed]
+
     def _spawn_slots(self, i: int | None = None) -> list[tuple[int, float]]:
         slots = []
         allowed = self._confined.get(i) if i is not None else None
-        for lid in self._road_lanes if allowed is None else [k for k in self._road_lanes if k in allowed]:
+        for lid in self._road_lanes_in(allowed):
             lane = self.town.lanes[lid]
             for s in np.arange(6.0, lane.length - 6.0, SPAWN_SPACING):
                 slots.append((lid, float(s)))
@@ -220,7 +224,7 @@ class World:
     def _random_route(
         self, start: RouteAnchor, min_length: float = 200.0, allowed: frozenset[int] | None = None
     ) -> Route:
-        goals = self._road_lanes if allowed is None else [k for k in self._road_lanes if k in allowed]
+        goals = self._road_lanes_in(allowed)
         for _ in range(20):
             goal_lane = int(self.rng.choice(goals))
             lane = self.town.lanes[goal_lane]
