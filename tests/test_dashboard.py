@@ -169,67 +169,6 @@ def _numbers(result: dict) -> dict:
     return {k: result[k] for k in keys if k in result}
 
 
-def seed_scale(url: str, results: int = 1000, jobs: int = 500) -> None:
-    """``results`` bench results (4 variants x 10 budgets x 5 suites x 5 seeds) and ``jobs`` jobs
-    (10 ablations of 50 steps in every status) for the load measurement."""
-    from backend import queue
-    from backend.db import init_db, make_engine, write_session
-    from backend.models import Ablation, BenchResult, JobKind, JobStatus
-
-    engine = make_engine(url)
-    init_db(engine)
-    rng = np.random.default_rng(0)
-    suites = ("nc-regular", "nc-dense", "ob", "nc-empty", "t3-ob")
-    grid = itertools.product(VARIANTS, (1, 2, 5, 10, 15, 20, 30, 40, 50, 60), suites, range(5))
-    with write_session(engine) as session:
-        for i, (v, b, s, seed) in enumerate(itertools.islice(grid, results)):
-            rate = float(rng.integers(0, 51)) / 50
-            table = "table2" if s.startswith("t3-") else "table1"
-            session.add(
-                BenchResult(
-                    key=f"scale-{i}",
-                    table=table,
-                    variant=v,
-                    budget=float(b),
-                    seed=seed,
-                    suite=s,
-                    wp_noise=0.0,
-                    episodes=50,
-                    success_rate=rate,
-                    collision_rate=(1 - rate) / 2,
-                    timeout_rate=(1 - rate) / 2,
-                    route_completion=min(1.0, rate + 0.1),
-                )
-            )
-        statuses = list(JobStatus)
-        per = jobs // 10
-        for a in range(10):
-            parent = queue.enqueue(session, kind=JobKind.ABLATION, label=f"scale ablation {a}", params={})
-            ablation = Ablation(name=f"scale {a}", spec={}, job_id=parent.id)
-            session.add(ablation)
-            session.flush()
-            parent.ablation_id = ablation.id
-            parent.status, parent.progress, parent.message = (
-                JobStatus.RUNNING,
-                0.5,
-                f"{per // 2}/{per - 1} steps",
-            )
-            for j in range(per - 1):
-                kind = (JobKind.COLLECT, JobKind.TRAIN, JobKind.BENCH)[j % 3]
-                job = queue.enqueue(
-                    session,
-                    kind=kind,
-                    key=f"scale-{a}-{j}",
-                    label=f"{kind} step {j}",
-                    params={"j": j},
-                    ablation_id=ablation.id,
-                )
-                job.status = statuses[(a + j) % len(statuses)]
-                job.progress = 1.0 if job.status == JobStatus.SUCCEEDED else float(rng.random())
-                job.message = f"step {j}: {job.status}"
-    engine.dispose()
-
-
 # --- the service and the browser ---------------------------------------------------------------
 
 
@@ -517,6 +456,8 @@ def test_dashboard_with_1000_results_and_500_jobs(tmp_path) -> None:
             page.goto(f"{url}/{hash_}")
             page.wait_for_selector(f".empty >> text={text}")
             assert page.locator('.empty a[href="#/launch"]').count() == 1
+        from backend.synthetic import seed_scale
+
         seed_scale(url_db)
         timings = {}
         for name, hash_, ready in [
