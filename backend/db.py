@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from sqlalchemy import Engine, event
+from sqlalchemy import Engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.pool import NullPool, StaticPool
 from sqlmodel import Session, SQLModel, create_engine
@@ -57,11 +57,43 @@ def make_engine(url: str) -> Engine:
     return engine
 
 
+RESULTS_TOPIC = "results"
+"""The change counter of what ``GET /api/results`` reads: bench results, ablations, and which
+jobs (keys) belong to which ablation; not job progress or heartbeats."""
+
+_CHANGE_COUNTERS = [
+    "CREATE TABLE IF NOT EXISTS change_counter (topic TEXT PRIMARY KEY, n INTEGER NOT NULL)",
+    f"INSERT OR IGNORE INTO change_counter (topic, n) VALUES ('{RESULTS_TOPIC}', 0)",
+    *(
+        f"CREATE TRIGGER IF NOT EXISTS {table}_{op}_bumps_{RESULTS_TOPIC} AFTER {op}{columns} "
+        f"ON {table} BEGIN UPDATE change_counter SET n = n + 1 WHERE topic = '{RESULTS_TOPIC}'; END"
+        for table, ops in [
+            ("benchresult", ("INSERT", "UPDATE", "DELETE")),
+            ("ablation", ("INSERT", "UPDATE", "DELETE")),
+            ("job", ("INSERT", "UPDATE", "DELETE")),
+        ]
+        for op in ops
+        for columns in [" OF key, ablation_id" if (table, op) == ("job", "UPDATE") else ""]
+    ),
+]
+
+
 def init_db(engine: Engine) -> None:
-    """Create the tables that are missing (the schema is small and additive)."""
+    """Create the tables that are missing (the schema is small and additive) and, on SQLite, the
+    change counters the read cache asks whether an answer is still current (triggers bump them in
+    the writing transaction, so no writer can forget to). On SQLite it is one ``BEGIN IMMEDIATE``
+    transaction: the API and workers that start at once against a new file (docker-compose) would
+    otherwise race between "is the table there?" and "create it" (seen: "table job already
+    exists", "database is locked")."""
     from backend import models  # noqa: F401  (registers the tables)
 
-    SQLModel.metadata.create_all(engine)
+    if engine.dialect.name != "sqlite":
+        SQLModel.metadata.create_all(engine)
+        return
+    with engine.execution_options(sqlite_immediate=True).begin() as conn:
+        SQLModel.metadata.create_all(conn)
+        for statement in _CHANGE_COUNTERS:
+            conn.execute(text(statement))
 
 
 @contextmanager

@@ -1,30 +1,87 @@
 """A cache for the list reads the dashboard polls (``GET /api/jobs``, ``GET /api/results``).
 
-A read costs 7-12 ms of CPU (queries, pydantic, JSON), so 200 simultaneous polls wait seconds for
-one another on two busy cores. The answer only changes when the database does, and SQLite says
-when that happened: ``PRAGMA data_version`` on a connection of our own changes whenever any other
-connection (the API's, a worker's) commits. So a response is kept per (path, query) and
-``data_version``, and simultaneous misses for the same key wait for one computation instead of
-making their own. Only complete 200 responses are kept; in-memory databases are not cached.
+A read costs 10-100 ms of CPU (queries, pydantic, JSON; ``/api/results`` over 1,000 runs is
+the dear one), so 200 simultaneous polls would wait seconds for one another on two busy cores.
+An answer only changes when what it reads does, and SQLite says when that happened:
+
+- ``/api/jobs`` shows progress and heartbeats, so any commit may change it: ``PRAGMA
+  data_version`` on a connection of our own changes whenever another connection commits.
+- ``/api/results`` reads bench results, ablations and job keys only: triggers bump its counter in
+  ``change_counter`` (``backend/db.py``), so a worker's heartbeat does not throw it away.
+
+A response is kept per (path, query) with the version it was computed at, and simultaneous misses
+for the same key wait for one computation instead of making their own. Only complete 200
+responses are kept; in-memory databases are not cached. Clients that accept gzip (browsers,
+httpx) get the kept body compressed, once per version: a results table of 1,000 runs is 414 kB
+as JSON and 26 kB gzipped.
 """
 
 from __future__ import annotations
 
 import asyncio
+import gzip
 import sqlite3
 from collections.abc import Awaitable, Callable, MutableMapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy.engine import make_url
+
+from backend.db import RESULTS_TOPIC
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]
 Receive = Callable[[], Awaitable[Message]]
 Send = Callable[[Message], Awaitable[None]]
 App = Callable[[Scope, Receive, Send], Awaitable[None]]
-CACHED_PATHS = frozenset({"/api/jobs", "/api/results"})
+Headers = list[tuple[bytes, bytes]]
+Version = tuple[str, int]
+VERSION_QUERIES = {
+    "/api/jobs": "PRAGMA data_version",
+    "/api/results": f"SELECT n FROM change_counter WHERE topic = '{RESULTS_TOPIC}'",
+}
+"""The cached paths, each with the query whose answer changes whenever the path's answer may."""
 MAX_ENTRIES = 256
+GZIP_MIN_BYTES = 1024
+"""Smaller bodies are sent as they are (compressing them saves less than it costs)."""
+GZIP_LEVEL = 6
+
+
+@dataclass
+class Entry:
+    """A kept 200 response and the version it was computed at; its gzip variant made on demand."""
+
+    version: Version
+    headers: Headers
+    body: bytes
+    _gzipped: tuple[Headers, bytes] | None = field(default=None, repr=False)
+
+    def variant(self, gzip_ok: bool) -> tuple[Headers, bytes]:
+        if not gzip_ok or len(self.body) < GZIP_MIN_BYTES:
+            return self.headers, self.body
+        if self._gzipped is None:
+            body = gzip.compress(self.body, GZIP_LEVEL, mtime=0)
+            headers = [(k, v) for k, v in self.headers if k != b"content-length"]
+            headers += [(b"content-length", str(len(body)).encode()), (b"content-encoding", b"gzip")]
+            self._gzipped = (headers, body)
+        return self._gzipped
+
+
+def accepts_gzip(headers: Headers) -> bool:
+    """Whether an ``Accept-Encoding`` header allows gzip (``gzip`` or ``*``, not with ``q=0``)."""
+    for name, value in headers:
+        if name.lower() != b"accept-encoding":
+            continue
+        for token in value.decode("latin-1").lower().split(","):
+            coding, *params = (part.strip() for part in token.split(";"))
+            q = next((p[2:] for p in params if p.startswith("q=")), "1")
+            if coding in ("gzip", "*"):
+                try:
+                    return float(q) > 0
+                except ValueError:
+                    return False
+    return False
 
 
 def sqlite_file(url: str) -> Path | None:
@@ -42,64 +99,70 @@ class ReadCache:
         self.app = app
         self.database = database
         self._conn: sqlite3.Connection | None = None
-        self._version = -1
-        self._entries: dict[bytes, tuple[int, list[tuple[bytes, bytes]], bytes]] = {}
-        self._inflight: dict[bytes, asyncio.Future] = {}
+        self._entries: dict[bytes, Entry] = {}
+        self._inflight: dict[tuple[bytes, Version], asyncio.Future] = {}
 
-    def _data_version(self) -> int | None:
+    def _version(self, path: str) -> Version | None:
+        """The path's version now; ``None`` when it cannot be known (no database yet)."""
         if self.database is None or not self.database.exists():
             return None
         if self._conn is None:
-            self._conn = sqlite3.connect(self.database, check_same_thread=False)
-        return int(self._conn.execute("PRAGMA data_version").fetchone()[0])
+            self._conn = sqlite3.connect(self.database, check_same_thread=False, isolation_level=None)
+        try:
+            row = self._conn.execute(VERSION_QUERIES[path]).fetchone()
+        except sqlite3.OperationalError:  # a database without the counters (not made by init_db)
+            return None
+        return None if row is None else (path, int(row[0]))
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["method"] != "GET" or scope["path"] not in CACHED_PATHS:
+        path = scope.get("path")
+        if scope["type"] != "http" or scope["method"] != "GET" or path not in VERSION_QUERIES:
             await self.app(scope, receive, send)
             return
-        version = self._data_version()
+        version = self._version(path)
         if version is None:
             await self.app(scope, receive, send)
             return
-        if version != self._version:
-            self._entries.clear()
-            self._version = version
-        key = scope["path"].encode() + b"?" + scope.get("query_string", b"")
+        key = path.encode() + b"?" + scope.get("query_string", b"")
         entry = self._entries.get(key)
-        if entry is None and key in self._inflight:
-            entry = await asyncio.shield(self._inflight[key])  # None: it was not cacheable
+        if entry is not None and entry.version != version:
+            entry = None
+        if entry is None and (key, version) in self._inflight:
+            entry = await asyncio.shield(self._inflight[key, version])  # None: it was not cacheable
         if entry is not None:
-            await _replay(entry, send)
+            headers, body = entry.variant(accepts_gzip(scope.get("headers", [])))
+            await send({"type": "http.response.start", "status": 200, "headers": headers})
+            await send({"type": "http.response.body", "body": body})
         else:
-            await self._compute(key, scope, receive, send)
+            await self._compute(key, version, scope, receive, send)
 
-    async def _compute(self, key: bytes, scope: Scope, receive: Receive, send: Send) -> None:
-        """Run the app for this request, keeping a complete 200 answer for the next ones."""
+    async def _compute(
+        self, key: bytes, version: Version, scope: Scope, receive: Receive, send: Send
+    ) -> None:
+        """Run the app for this request, keeping a complete 200 answer for the next ones. The
+        version was read before the computation began, so a commit during it makes a miss next
+        time rather than a stale answer kept under the new version."""
         future: asyncio.Future = asyncio.get_running_loop().create_future()
-        self._inflight[key] = future
+        self._inflight[key, version] = future
         start: Message = {}
         body = bytearray()
 
         async def capture(message: Message) -> None:
             if message["type"] == "http.response.start":
+                message["headers"] = [*message.get("headers", []), (b"vary", b"Accept-Encoding")]
                 start.update(message)
             elif message["type"] == "http.response.body":
                 body.extend(message.get("body", b""))
             await send(message)
 
-        entry = None
+        entry: Entry | None = None
         try:
             await self.app(scope, receive, capture)
             if start.get("status") == 200:
-                entry = (200, list(start.get("headers", [])), bytes(body))
-                if len(self._entries) < MAX_ENTRIES:
-                    self._entries[key] = entry
+                entry = Entry(version, list(start["headers"]), bytes(body))
+                if len(self._entries) >= MAX_ENTRIES:
+                    self._entries.clear()
+                self._entries[key] = entry
         finally:
-            del self._inflight[key]
+            del self._inflight[key, version]
             future.set_result(entry)
-
-
-async def _replay(entry: tuple[int, list[tuple[bytes, bytes]], bytes], send: Send) -> None:
-    status, headers, body = entry
-    await send({"type": "http.response.start", "status": status, "headers": headers})
-    await send({"type": "http.response.body", "body": body})

@@ -6,10 +6,14 @@ import asyncio
 
 import httpx
 from fastapi.testclient import TestClient
+from sqlmodel import select
 
+from backend import crud
 from backend.core.config import Settings
+from backend.db import init_db, make_engine, write_session
 from backend.main import create_app
-from backend.read_cache import ReadCache, sqlite_file
+from backend.models import BenchResult, Job, JobKind, utcnow
+from backend.read_cache import GZIP_MIN_BYTES, ReadCache, accepts_gzip, sqlite_file
 
 TINY = {
     "variants": ["ego"],
@@ -40,9 +44,40 @@ def test_polls_are_cached_until_a_write(tmp_path) -> None:
         assert client.get("/api/jobs/999999").status_code == 404  # only the list reads are cached
 
 
+def test_results_survive_heartbeats_but_not_new_results(tmp_path, monkeypatch) -> None:
+    """``/api/results`` is thrown away when results, ablations or job keys change, not when a
+    worker stamps a heartbeat or progress; ``/api/jobs`` is thrown away on every commit."""
+    computed, compute = [], crud.results_table
+    monkeypatch.setattr(crud, "results_table", lambda *a: computed.append(1) or compute(*a))
+    db = tmp_path / "lbw.db"
+    url = f"sqlite:///{db}"
+    app = create_app(Settings(runs_dir=tmp_path / "runs", workers=0, database_url=url))
+    with TestClient(app) as client:
+        assert client.post("/api/ablations", json={"spec": TINY}).status_code == 202
+        engine = make_engine(url)
+        jobs, results = client.get("/api/jobs").content, client.get("/api/results").content
+        assert len(computed) == 1
+        with write_session(engine) as session:  # what a worker's heartbeat writes
+            job = session.exec(select(Job).where(Job.kind == JobKind.COLLECT)).one()
+            job.progress, job.message, job.heartbeat = 0.5, "halfway", utcnow()
+        assert client.get("/api/jobs").content != jobs
+        assert client.get("/api/results").content == results and len(computed) == 1
+        with write_session(engine) as session:
+            session.add(BenchResult(key="new", table="table1", variant="ego", suite="ob", success_rate=0.5))
+        table = client.get("/api/results").json()
+        assert len(computed) == 2 and table["count"] == 1 and table["cells"][0]["mean"] == 50.0
+        ablation = client.get("/api/ablations").json()[0]["id"]
+        assert client.get(f"/api/results?ablation={ablation}").json()["count"] == 0
+        with write_session(engine) as session:  # the result's key becomes one of the ablation's
+            job = session.exec(select(Job).where(Job.kind == JobKind.BENCH)).first()
+            job.key = "new"
+        assert client.get(f"/api/results?ablation={ablation}").json()["count"] == 1
+        engine.dispose()
+
+
 def test_simultaneous_misses_compute_once(tmp_path) -> None:
     db = tmp_path / "lbw.db"
-    db.touch()
+    init_db(make_engine(f"sqlite:///{db}"))
     calls = []
 
     async def slow_app(scope, receive, send) -> None:
@@ -62,3 +97,28 @@ def test_simultaneous_misses_compute_once(tmp_path) -> None:
     assert asyncio.run(burst()) == [b"answer"] * 50
     assert calls == ["/api/results"]
     assert sqlite_file("sqlite://") is None and sqlite_file(f"sqlite:///{db}") == db
+
+
+def test_kept_answers_are_sent_gzipped_to_clients_that_accept_it(tmp_path) -> None:
+    db = tmp_path / "lbw.db"
+    app = create_app(Settings(runs_dir=tmp_path / "runs", workers=0, database_url=f"sqlite:///{db}"))
+    with TestClient(app) as client:
+        assert client.post("/api/ablations", json={"spec": TINY}).status_code == 202
+        plain = client.get("/api/jobs", headers={"Accept-Encoding": "identity"})
+        assert len(plain.content) > GZIP_MIN_BYTES and "content-encoding" not in plain.headers
+        zipped = client.get("/api/jobs", headers={"Accept-Encoding": "br, gzip"})  # a kept answer
+        assert zipped.headers["content-encoding"] == "gzip"
+        assert int(zipped.headers["content-length"]) < len(plain.content) / 3
+        assert zipped.json() == plain.json()  # httpx decompressed it
+        assert "accept-encoding" in zipped.headers["vary"].lower()
+        again = client.get("/api/jobs", headers={"Accept-Encoding": "gzip;q=0"})
+        assert "content-encoding" not in again.headers and again.content == plain.content
+
+
+def test_accept_encoding_parsing() -> None:
+    def ok(value: str) -> bool:
+        return accepts_gzip([(b"accept-encoding", value.encode())])
+
+    assert ok("gzip") and ok("gzip, deflate, br") and ok("br;q=1.0, GZIP;q=0.5") and ok("*")
+    assert not ok("identity") and not ok("gzip;q=0") and not ok("br") and not ok("gzip;q=x")
+    assert not accepts_gzip([]) and not accepts_gzip([(b"host", b"gzip")])
