@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
-from sqlmodel import Session, col, select
+from pydantic import TypeAdapter
+from sqlmodel import Session, col, func, select
 
 from backend import queue
 from backend.errors import NotFound
@@ -27,6 +28,7 @@ from backend.models import (
     Job,
     JobKind,
     JobPublic,
+    JobsPublic,
     JobStatus,
     Model,
     ResultCell,
@@ -65,6 +67,9 @@ RESULT_FIELDS = (
 
 # --- jobs as the API shows them ---------------------------------------------------------------
 
+_JOBS_PUBLIC = TypeAdapter(list[JobPublic])
+_RUNS_PUBLIC = TypeAdapter(list[BenchResultPublic])
+
 
 def job_public(session: Session, jobs: list[Job]) -> list[JobPublic]:
     deps = queue.deps_of(session, [j.id for j in jobs if j.id is not None])
@@ -79,16 +84,25 @@ def list_jobs(
     ablation: int | None = None,
     limit: int = 100,
     offset: int = 0,
-) -> tuple[list[Job], int]:
-    query = select(Job)
-    if status is not None:
-        query = query.where(Job.status == status)
-    if kind is not None:
-        query = query.where(Job.kind == kind)
-    if ablation is not None:
-        query = query.where(Job.ablation_id == ablation)
-    total = len(session.exec(query.with_only_columns(col(Job.id))).all())
-    return list(session.exec(query.order_by(col(Job.id)).offset(offset).limit(limit)).all()), total
+) -> JobsPublic:
+    """A page of the queue as the API shows it, with the total count. The rows are read as plain
+    columns and validated once as a list: ORM objects first cost twice as much, and this is the
+    read the dashboard polls."""
+    where = [
+        clause
+        for value, clause in [
+            (status, Job.status == status),
+            (kind, Job.kind == kind),
+            (ablation, Job.ablation_id == ablation),
+        ]
+        if value is not None
+    ]
+    total = session.exec(select(func.count()).select_from(Job).where(*where)).one()
+    page = select(*Job.__table__.columns).where(*where).order_by(col(Job.id)).offset(offset).limit(limit)
+    rows = session.execute(page).mappings().all()
+    deps = queue.deps_of(session, [row["id"] for row in rows])
+    data = _JOBS_PUBLIC.validate_python([{**row, "deps": deps[row["id"]]} for row in rows])
+    return JobsPublic(data=data, count=total)
 
 
 # --- ablations --------------------------------------------------------------------------------
@@ -325,7 +339,7 @@ class ResultFilter:
 def results_table(session: Session, f: ResultFilter) -> ResultsPublic:
     """Bench results grouped into cells (table, variant, budget, suite, refurbish, wp_noise), each
     with the mean and std of the success % over its runs (training seeds) and the runs."""
-    query = select(BenchResult)
+    query = select(*BenchResult.__table__.columns)
     for name in ("variant", "budget", "seed", "suite", "refurbish", "wp_noise", "table"):
         value = getattr(f, name)
         if value is not None:
@@ -336,17 +350,18 @@ def results_table(session: Session, f: ResultFilter) -> ResultsPublic:
         get_ablation(session, f.ablation)
         keys = select(Job.key).where(Job.ablation_id == f.ablation, col(Job.key).is_not(None))
         query = query.where(col(BenchResult.key).in_(keys))
-    groups: dict[tuple, list[BenchResult]] = defaultdict(list)
-    for row in session.exec(query.order_by(col(BenchResult.id))).all():
-        groups[(row.table, row.variant, row.budget, row.suite, row.refurbish, row.wp_noise)].append(row)
+    groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
+    cell_axes = ("table", "variant", "budget", "suite", "refurbish", "wp_noise")
+    for row in session.execute(query.order_by(col(BenchResult.id))).mappings():
+        groups[tuple(row[a] for a in cell_axes)].append(dict(row))
     cells = [_cell(k, rows) for k, rows in groups.items()]
     return ResultsPublic(cells=cells, count=len(cells))
 
 
-def _cell(key: tuple, rows: list[BenchResult]) -> ResultCell:
+def _cell(key: tuple, rows: list[dict[str, Any]]) -> ResultCell:
     """Success % over the runs, computed by ``lbw.tables.success_cell`` as the CLI's tables are."""
     table, variant, budget, suite, refurbish, wp_noise = key
-    rates = [r.success_rate for r in rows if r.success_rate is not None]
+    rates = [r["success_rate"] for r in rows if r["success_rate"] is not None]
     cell = success_cell(rates) if rates else {"mean": None, "std": None, "n": 0}
     return ResultCell(
         table=table,
@@ -358,5 +373,5 @@ def _cell(key: tuple, rows: list[BenchResult]) -> ResultCell:
         mean=cell["mean"],
         std=cell["std"],
         n=cell["n"],
-        runs=[BenchResultPublic.model_validate(r) for r in rows],
+        runs=_RUNS_PUBLIC.validate_python(rows),
     )

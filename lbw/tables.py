@@ -7,7 +7,7 @@ seed). ``table1[variant][budget][suite]``; ``table2[variant][suite]`` (Town03 su
 
 from __future__ import annotations
 
-import statistics
+import math
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -55,8 +55,9 @@ PAPER_TABLE2 = {  # Town03 after adaptation, NC-R / NC-D / OB
 def success_cell(rates: list[float]) -> dict[str, Any]:
     """``{"mean", "std", "n"}`` of success rates (0..1) in percent: population std, 0 for one run."""
     pct = [100.0 * r for r in rates]
-    std = statistics.pstdev(pct) if len(pct) > 1 else 0.0
-    return {"mean": round(statistics.fmean(pct), 1), "std": round(std, 1), "n": len(pct)}
+    mean = math.fsum(pct) / len(pct)  # plain floats: statistics.pstdev's exact fractions cost
+    std = math.sqrt(math.fsum((p - mean) ** 2 for p in pct) / len(pct))  # a quarter of /api/results
+    return {"mean": round(mean, 1), "std": round(std, 1), "n": len(pct)}
 
 
 def table3_row(tags: dict[str, Any]) -> str:

@@ -6,7 +6,8 @@ import secrets
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Header, HTTPException, Path, Query, Request, status
+from fastapi import Depends, Header, HTTPException, Path, Query, Request, Response, status
+from pydantic import BaseModel
 from sqlalchemy import Engine
 from sqlmodel import Session
 
@@ -32,6 +33,13 @@ def get_write_session(engine: Annotated[Engine, Depends(get_engine)]) -> Iterato
     for example because it raised, is rolled back."""
     with Session(engine.execution_options(sqlite_immediate=True), expire_on_commit=False) as session:
         yield session
+
+
+def json_response(model: BaseModel) -> Response:
+    """``model`` as JSON in one pass. A route returning a model has FastAPI dump it to dicts,
+    validate those against the response model and serialize them: three passes (20 ms for a
+    results table of 1,000 runs). Routes that use this name ``response_model`` for the docs."""
+    return Response(model.model_dump_json(), media_type="application/json")
 
 
 SQL_INT_MAX = 2**63 - 1

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Response
 from fastapi.responses import PlainTextResponse
 
 from backend import crud, queue
@@ -15,6 +15,7 @@ from backend.api.deps import (
     SettingsDep,
     TokenDep,
     WriteSessionDep,
+    json_response,
 )
 from backend.models import JobKind, JobPublic, JobsPublic, JobStatus
 
@@ -24,7 +25,7 @@ LOG_CHUNK = 1 << 20
 """The most log bytes one request returns [bytes]."""
 
 
-@router.get("")
+@router.get("", response_model=JobsPublic)
 def list_jobs(
     session: SessionDep,
     status: JobStatus | None = None,
@@ -32,11 +33,9 @@ def list_jobs(
     ablation: IdQuery = None,
     limit: Limit = 200,
     offset: Offset = 0,
-) -> JobsPublic:
-    jobs, total = crud.list_jobs(
-        session, status=status, kind=kind, ablation=ablation, limit=limit, offset=offset
-    )
-    return JobsPublic(data=crud.job_public(session, jobs), count=total)
+) -> Response:
+    jobs = crud.list_jobs(session, status=status, kind=kind, ablation=ablation, limit=limit, offset=offset)
+    return json_response(jobs)
 
 
 @router.get("/{job_id}")

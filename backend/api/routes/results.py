@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Query, Response
 
 from backend import crud
-from backend.api.deps import SQL_INT_MAX, IdPath, IdQuery, SessionDep
+from backend.api.deps import SQL_INT_MAX, IdPath, IdQuery, SessionDep, json_response
 from backend.errors import InvalidRequest, NotFound
 from backend.models import BenchResult, BenchResultPublic, ResultsPublic
 
@@ -25,7 +25,7 @@ def _beta(value: str | None) -> tuple[float | None, bool]:
         raise InvalidRequest("refurbish", f"expected a number or 'none', got {value!r}") from None
 
 
-@router.get("")
+@router.get("", response_model=ResultsPublic)
 def results_table(
     session: SessionDep,
     variant: str | None = None,
@@ -36,7 +36,7 @@ def results_table(
     wp_noise: float | None = None,
     table: str | None = None,
     ablation: IdQuery = None,
-) -> ResultsPublic:
+) -> Response:
     """Cells of variant x budget x suite (and Table 3's refurbish x wp_noise): mean and population std
     of the success rate over the runs (seeds) behind the cell, with the runs. ``refurbish=none``
     keeps the rows without refurbishment."""
@@ -52,7 +52,7 @@ def results_table(
         table=table,
         ablation=ablation,
     )
-    return crud.results_table(session, filters)
+    return json_response(crud.results_table(session, filters))
 
 
 @router.get("/{result_id}")
