@@ -6,6 +6,7 @@ the dashboard (``web/``) at ``/`` when it has an ``index.html``.
 
 from __future__ import annotations
 
+import gc
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -48,6 +49,11 @@ def create_app(
         if workers and settings.workers > 0:
             app.state.pool = WorkerPool(settings)
             app.state.pool.start()
+        # What startup loaded (torch, pydantic schemas, SQLAlchemy mappers: ~300k objects) lives
+        # as long as the process; a full collection walks it all (~110 ms here), which would stall
+        # every request in flight. Freezing moves it out of the collector's generations.
+        gc.collect()
+        gc.freeze()
         log.info(
             "LbW Lab service: %s, %s executor, %s workers",
             settings.database_url,
@@ -107,12 +113,24 @@ def _add_error_handlers(app: FastAPI) -> None:
         return JSONResponse({"detail": str(exc)}, status_code=status.HTTP_503_SERVICE_UNAVAILABLE)
 
 
-def serve(host: str | None = None, port: int | None = None, workers: int | None = None) -> None:
+def serve(
+    host: str | None = None,
+    port: int | None = None,
+    workers: int | None = None,
+    access_log: bool | None = None,
+) -> None:
     """Run the API, the workers and the dashboard until interrupted (``lbw serve``)."""
     import uvicorn
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    update = {k: v for k, v in {"host": host, "port": port, "workers": workers}.items() if v is not None}
+    given = {"host": host, "port": port, "workers": workers, "access_log": access_log}
+    update = {k: v for k, v in given.items() if v is not None}
     settings = Settings(**update) if update else get_settings()
     log.info("dashboard and API at http://%s:%s (OpenAPI at /docs)", settings.host, settings.port)
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_level="info",
+        access_log=settings.access_log,
+    )

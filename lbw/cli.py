@@ -529,6 +529,10 @@ def serve_cmd(
     workers: Annotated[
         int | None, typer.Option(help="Jobs run at once (default: the number of cores, LBW_WORKERS)")
     ] = None,
+    access_log: Annotated[
+        bool | None,
+        typer.Option("--access-log/--no-access-log", help="Log every request (default off, LBW_ACCESS_LOG)"),
+    ] = None,
 ) -> None:
     """The service: REST API (OpenAPI at /docs), job workers and the dashboard, until Ctrl-C."""
     if workers is not None and workers < 0:
@@ -537,7 +541,7 @@ def serve_cmd(
     # the service is loaded only when this command runs.
     from backend.main import serve
 
-    serve(host=host, port=port, workers=workers)
+    serve(host=host, port=port, workers=workers, access_log=access_log)
 
 
 def main() -> None:  # pragma: no cover

@@ -37,6 +37,9 @@ class Settings(BaseSettings):
     """Claims of one job before a lost worker fails it instead of re-queueing it."""
     poll_s: float = Field(0.5, gt=0)
     """How often an idle worker asks the queue for work [s]."""
+    access_log: bool = False
+    """Log every request (uvicorn's access log). Off by default: the dashboard polls every few
+    seconds, and writing a line per request cost a quarter of the API's CPU under load."""
     job_threads: int = Field(1, ge=1)
     """Torch threads of each job process (the workers already use every core)."""
 
