@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import logging
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
 from pydantic import TypeAdapter
+from sqlalchemy import inspect as sa_inspect
 from sqlmodel import Session, col, func, select
 
 from backend import queue
@@ -33,6 +35,7 @@ from backend.models import (
     Model,
     ResultCell,
     ResultsPublic,
+    row_id,
     utcnow,
 )
 from lbw import pipeline
@@ -72,8 +75,8 @@ _RUNS_PUBLIC = TypeAdapter(list[BenchResultPublic])
 
 
 def job_public(session: Session, jobs: list[Job]) -> list[JobPublic]:
-    deps = queue.deps_of(session, [j.id for j in jobs if j.id is not None])
-    return [JobPublic.model_validate(j, update={"deps": deps.get(j.id, [])}) for j in jobs]
+    deps = queue.deps_of(session, [row_id(j) for j in jobs])
+    return [JobPublic.model_validate(j, update={"deps": deps[row_id(j)]}) for j in jobs]
 
 
 def list_jobs(
@@ -98,7 +101,7 @@ def list_jobs(
         if value is not None
     ]
     total = session.exec(select(func.count()).select_from(Job).where(*where)).one()
-    page = select(*Job.__table__.columns).where(*where).order_by(col(Job.id)).offset(offset).limit(limit)
+    page = select(*sa_inspect(Job).columns).where(*where).order_by(col(Job.id)).offset(offset).limit(limit)
     rows = session.execute(page).mappings().all()
     deps = queue.deps_of(session, [row["id"] for row in rows])
     data = _JOBS_PUBLIC.validate_python([{**row, "deps": deps[row["id"]]} for row in rows])
@@ -130,6 +133,7 @@ def submit_ablation(
     session.flush()
     parent.ablation_id = ablation.id
     ids: dict[str, int] = {}
+    cached_steps = 0
     for step in steps:
         job = queue.enqueue(
             session,
@@ -142,18 +146,14 @@ def submit_ablation(
             ablation_id=ablation.id,
             max_attempts=max_attempts,
         )
-        ids[step.key] = job.id
+        ids[step.key] = row_id(job)
         cached = queue.find_succeeded(session, step.key)
         if cached is not None:
+            cached_steps += 1
             job.status, job.result, job.progress = JobStatus.SUCCEEDED, cached.result, 1.0
             job.message, job.finished_at = f"cached: same step as job {cached.id}", utcnow()
     settle_ablation(session, ablation.id)
-    log.info(
-        "ablation %s: %s steps (%s cached)",
-        ablation.id,
-        len(steps),
-        sum(1 for i in ids.values() if session.get(Job, i).status == JobStatus.SUCCEEDED),
-    )
+    log.info("ablation %s: %s steps (%s cached)", ablation.id, len(steps), cached_steps)
     return ablation
 
 
@@ -194,10 +194,14 @@ def settle_ablation(session: Session, ablation_id: int | None) -> None:
     parent.result = {"tables": _tables(ablation, steps), "steps": len(steps), "failed": len(bad)}
 
 
-def _tables(ablation: Ablation, jobs: list[Job]) -> dict[str, Any] | None:
+def _tables(ablation: Ablation, jobs: Sequence[Job]) -> dict[str, Any] | None:
     try:
         plan = pipeline.expand(pipeline.AblationSpec.model_validate(ablation.spec))
-        results = {j.key: j.result for j in jobs if j.status == JobStatus.SUCCEEDED and j.key}
+        results = {
+            j.key: j.result
+            for j in jobs
+            if j.status == JobStatus.SUCCEEDED and j.key and j.result is not None
+        }
         return pipeline.tables([s for s in plan if s.key in results], results)
     except Exception:  # a table that cannot be built must not lose the jobs' results
         log.exception("ablation %s: tables failed", ablation.id)
@@ -254,7 +258,7 @@ def cancel_job(session: Session, job_id: int) -> Job:
             )
         ).all()
         for step in steps:
-            queue.request_cancel(session, step.id)
+            queue.request_cancel(session, row_id(step))
     elif job.status == JobStatus.CANCELLED:
         after_stop(session, job)
     return job
@@ -286,16 +290,19 @@ def record_artifact(session: Session, job: Job, result: dict[str, Any]) -> None:
         record_bench(session, job, result)
 
 
-def _absent(session: Session, table: type, key: str) -> bool:
-    return session.exec(select(table).where(table.key == key)).first() is None
+def _absent(session: Session, table: type[Dataset] | type[Model] | type[BenchResult], key: str) -> bool:
+    return session.exec(select(table).where(col(table.key) == key)).first() is None
 
 
 def record_bench(session: Session, job: Job, result: dict[str, Any]) -> BenchResult:
+    if job.key is None:
+        raise ValueError(f"job {job.id} has no step key: only bench steps record results")
     tags = job.tags
     suite = tags.get("suite") or result.get("suite") or ""
     table = tags.get("table")
     if table == "table1" and suite.startswith("t3-"):  # Town03 rows make Table 2 (lbw.tables)
         table = "table2"
+    numbers: dict[str, Any] = {f: result.get(f) for f in RESULT_FIELDS}
     row = BenchResult(
         key=job.key,
         job_id=job.id,
@@ -307,7 +314,7 @@ def record_bench(session: Session, job: Job, result: dict[str, Any]) -> BenchRes
         refurbish=tags.get("refurbish"),
         wp_noise=tags.get("wp_noise"),
         episodes=int(result.get("episodes") or 0),
-        **{f: result.get(f) for f in RESULT_FIELDS},
+        **numbers,
     )
     session.add(row)
     session.flush()
@@ -315,7 +322,7 @@ def record_bench(session: Session, job: Job, result: dict[str, Any]) -> BenchRes
         fields = {f: ep[f] for f in EPISODE_FIELDS if ep.get(f) is not None}
         fields["episode"], fields["outcome"] = str(ep.get("episode", i)), str(ep.get("outcome", "unknown"))
         extra = {k: v for k, v in ep.items() if k not in EPISODE_FIELDS}
-        session.add(Episode(result_id=row.id, extra=extra, **fields))
+        session.add(Episode(result_id=row_id(row), extra=extra, **fields))
     return row
 
 
@@ -339,7 +346,7 @@ class ResultFilter:
 def results_table(session: Session, f: ResultFilter) -> ResultsPublic:
     """Bench results grouped into cells (table, variant, budget, suite, refurbish, wp_noise), each
     with the mean and std of the success % over its runs (training seeds) and the runs."""
-    query = select(*BenchResult.__table__.columns)
+    query = select(*sa_inspect(BenchResult).columns)
     for name in ("variant", "budget", "seed", "suite", "refurbish", "wp_noise", "table"):
         value = getattr(f, name)
         if value is not None:
@@ -362,7 +369,7 @@ def _cell(key: tuple, rows: list[dict[str, Any]]) -> ResultCell:
     """Success % over the runs, computed by ``lbw.tables.success_cell`` as the CLI's tables are."""
     table, variant, budget, suite, refurbish, wp_noise = key
     rates = [r["success_rate"] for r in rows if r["success_rate"] is not None]
-    cell = success_cell(rates) if rates else {"mean": None, "std": None, "n": 0}
+    cell: dict[str, Any] = success_cell(rates) if rates else {"mean": None, "std": None, "n": 0}
     return ResultCell(
         table=table,
         variant=variant,

@@ -26,9 +26,10 @@ def make_engine(url: str) -> Engine:
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite":
         return create_engine(url, pool_pre_ping=True)
-    memory = parsed.database in (None, "", ":memory:")
-    if not memory:
-        Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
+    database = parsed.database
+    memory = database in (None, "", ":memory:")
+    if database and not memory:
+        Path(database).parent.mkdir(parents=True, exist_ok=True)
     # A file gets a connection per session (opening one costs ~0.1 ms): a bounded pool deadlocks
     # when every server thread waits for a connection that a finished request has yet to return.
     engine = create_engine(

@@ -11,6 +11,7 @@ import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request, status
 from fastapi.encoders import jsonable_encoder
@@ -124,7 +125,7 @@ def serve(
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     given = {"host": host, "port": port, "workers": workers, "access_log": access_log}
-    update = {k: v for k, v in given.items() if v is not None}
+    update: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     settings = Settings(**update) if update else get_settings()
     log.info("dashboard and API at http://%s:%s (OpenAPI at /docs)", settings.host, settings.port)
     uvicorn.run(

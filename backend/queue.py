@@ -21,7 +21,7 @@ from sqlalchemy.orm import aliased
 from sqlmodel import Session, col, select
 
 from backend.errors import Conflict, NotFound
-from backend.models import TERMINAL, Job, JobDep, JobKind, JobStatus, utcnow
+from backend.models import TERMINAL, Job, JobDep, JobKind, JobStatus, row_id, utcnow
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +67,7 @@ def enqueue(
     session.add(job)
     session.flush()
     for dep in dict.fromkeys(deps):
-        session.add(JobDep(job_id=job.id, dep_id=dep))
+        session.add(JobDep(job_id=row_id(job), dep_id=dep))
     session.flush()
     return job
 
@@ -81,7 +81,7 @@ def get(session: Session, job_id: int) -> Job:
 
 def deps_of(session: Session, job_ids: list[int]) -> dict[int, list[int]]:
     out: dict[int, list[int]] = {i: [] for i in job_ids}
-    rows = session.exec(select(JobDep).where(col(JobDep.job_id).in_(job_ids)).order_by(JobDep.dep_id))
+    rows = session.exec(select(JobDep).where(col(JobDep.job_id).in_(job_ids)).order_by(col(JobDep.dep_id)))
     for dep in rows:
         out[dep.job_id].append(dep.dep_id)
     return out
@@ -92,22 +92,26 @@ def claim(session: Session, worker: str) -> Job | None:
     no other job is running (the second one then finds the artifact cached)."""
     dep_job, other = aliased(Job), aliased(Job)
     blocked = exists().where(
-        JobDep.job_id == Job.id, JobDep.dep_id == dep_job.id, dep_job.status != JobStatus.SUCCEEDED
+        col(JobDep.job_id) == col(Job.id),
+        col(JobDep.dep_id) == col(dep_job.id),
+        col(dep_job.status) != JobStatus.SUCCEEDED,
     )
     same_key_running = exists().where(
-        other.key == Job.key, other.status == JobStatus.RUNNING, other.id != Job.id
+        col(other.key) == col(Job.key),
+        col(other.status) == JobStatus.RUNNING,
+        col(other.id) != col(Job.id),
     )
     pick = (
         select(Job.id)
         .where(Job.status == JobStatus.QUEUED, Job.kind != JobKind.ABLATION, ~blocked, ~same_key_running)
-        .order_by(Job.id)
+        .order_by(col(Job.id))
         .limit(1)
         .scalar_subquery()
     )
     now = utcnow()
     stmt = (
         update(Job)
-        .where(Job.id == pick, Job.status == JobStatus.QUEUED)
+        .where(col(Job.id) == pick, col(Job.status) == JobStatus.QUEUED)
         .values(
             status=JobStatus.RUNNING,
             worker=worker,
@@ -224,7 +228,7 @@ def reap_stale(session: Session, stale_after_s: float, now: datetime | None = No
     cutoff = now - timedelta(seconds=stale_after_s)
     stale = session.exec(
         select(Job).where(
-            Job.status == JobStatus.RUNNING, Job.kind != JobKind.ABLATION, Job.heartbeat < cutoff
+            Job.status == JobStatus.RUNNING, Job.kind != JobKind.ABLATION, col(Job.heartbeat) < cutoff
         )
     ).all()
     out = []
@@ -232,7 +236,7 @@ def reap_stale(session: Session, stale_after_s: float, now: datetime | None = No
         age = (now - job.heartbeat).total_seconds() if job.heartbeat else float("inf")
         reason = f"worker {job.worker} stopped heart-beating ({age:.0f} s ago) on attempt {job.attempts}"
         if job.cancel_requested:
-            fail(session, job.id, None, f"cancelled ({reason})", status=JobStatus.CANCELLED)
+            fail(session, row_id(job), None, f"cancelled ({reason})", status=JobStatus.CANCELLED)
             out.append(Reaped(job, requeued=False))
         elif job.attempts < job.max_attempts:
             job.status, job.worker, job.pid, job.heartbeat = JobStatus.QUEUED, None, None, None
@@ -240,7 +244,7 @@ def reap_stale(session: Session, stale_after_s: float, now: datetime | None = No
             log.warning("job %s re-queued: %s", job.id, reason)
             out.append(Reaped(job, requeued=True))
         else:
-            fail(session, job.id, None, f"{reason}; gave up after {job.attempts} attempts")
+            fail(session, row_id(job), None, f"{reason}; gave up after {job.attempts} attempts")
             log.warning("job %s failed: %s", job.id, reason)
             out.append(Reaped(job, requeued=False))
     return out
@@ -254,14 +258,15 @@ def fail_dependants(session: Session, job: Job) -> list[Job]:
         cause = frontier.pop()
         rows = session.exec(
             select(Job)
-            .join(JobDep, and_(JobDep.job_id == Job.id, JobDep.dep_id == cause.id))
+            .join(JobDep, and_(col(JobDep.job_id) == col(Job.id), col(JobDep.dep_id) == cause.id))
             .where(col(Job.status).in_([JobStatus.QUEUED]))
         ).all()
         for dep in rows:
             why = f"dependency {cause.id} ({cause.label}) {cause.status}"
             cancelled = cause.status == JobStatus.CANCELLED
             reason = why if cancelled or not cause.error else f"{why}: {cause.error}"
-            fail(session, dep.id, None, reason, status=JobStatus.CANCELLED if cancelled else JobStatus.FAILED)
+            status = JobStatus.CANCELLED if cancelled else JobStatus.FAILED
+            fail(session, row_id(dep), None, reason, status=status)
             out.append(dep)
             frontier.append(dep)
     return out

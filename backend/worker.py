@@ -31,7 +31,7 @@ from backend import crud, queue
 from backend.core.config import Settings, get_settings
 from backend.db import init_db, make_engine, write_session
 from backend.executors import Executor, Outcome, Running, make_executor
-from backend.models import Job, JobStatus
+from backend.models import Job, JobStatus, row_id
 
 log = logging.getLogger(__name__)
 
@@ -93,50 +93,48 @@ class Worker:
         return self.settings.logs_dir / f"{job_id}.log"
 
     def _run(self, job: Job, stop: threading.Event | None) -> None:
-        assert job.id is not None
-        path = self._log_path(job.id)
+        job_id = row_id(job)
+        path = self._log_path(job_id)
         append_log(path, f"{job.label}: claimed by {self.name}, attempt {job.attempts}/{job.max_attempts}")
         try:
-            running = self.executor.start(job.id, str(job.kind), job.params, path)
+            running = self.executor.start(job_id, str(job.kind), job.params, path)
         except Exception as exc:
-            log.exception("job %s did not start", job.id)
+            log.exception("job %s did not start", job_id)
             self._record(job, Outcome(error=f"job did not start: {type(exc).__name__}: {exc}"), path)
             return
-        self._beat(job.id, None, pid=running.pid)
+        self._beat(job_id, None, pid=running.pid)
         outcome = self._watch(job, running, stop)
         if outcome is not None:
             self._record(job, outcome, path)
 
     def _watch(self, job: Job, running: Running, stop: threading.Event | None) -> Outcome | None:
         """Follow a running job to its outcome; ``None`` when it was given up here (lost, stopping)."""
-        latest, last_beat = None, time.monotonic()
+        job_id, latest, last_beat = row_id(job), None, time.monotonic()
         while (outcome := running.outcome()) is None:
             latest = running.progress() or latest
             self._reap_if_due()  # a busy worker still re-queues the jobs of dead ones
             if time.monotonic() - last_beat >= self.settings.heartbeat_s:
                 last_beat = time.monotonic()
-                signal_ = self._beat(job.id, latest)
+                signal_ = self._beat(job_id, latest)
                 if signal_ == queue.Signal.CANCEL:
                     running.kill()
                     return Outcome(error="cancelled")
                 if signal_ == queue.Signal.LOST:
                     running.kill()
                     append_log(
-                        self._log_path(job.id), f"{self.name} lost the job (re-queued elsewhere); killed it"
+                        self._log_path(job_id), f"{self.name} lost the job (re-queued elsewhere); killed it"
                     )
                     return None
             if stop is not None and stop.is_set():
                 running.kill()
                 with write_session(self.engine) as session:
-                    queue.release(session, job.id, self.name, "the service stopped")
-                append_log(self._log_path(job.id), "the service stopped: killed and re-queued")
+                    queue.release(session, job_id, self.name, "the service stopped")
+                append_log(self._log_path(job_id), "the service stopped: killed and re-queued")
                 return None
             time.sleep(TICK_S)
         return outcome
 
-    def _beat(
-        self, job_id: int | None, latest: tuple[float, str] | None, pid: int | None = None
-    ) -> queue.Signal:
+    def _beat(self, job_id: int, latest: tuple[float, str] | None, pid: int | None = None) -> queue.Signal:
         progress, message = latest if latest is not None else (None, None)
         try:
             with write_session(self.engine) as session:
@@ -154,21 +152,22 @@ class Worker:
             log.exception("job %s: recording its outcome failed", job.id)
             error = f"recording the outcome failed: {type(exc).__name__}: {str(exc).splitlines()[0]}"
             with write_session(self.engine) as session:
-                done = crud.fail_job(session, job.id, self.name, error, traceback.format_exc())
+                done = crud.fail_job(session, row_id(job), self.name, error, traceback.format_exc())
             what = f"failed: {error}"
         append_log(path, what if done is not None else f"{what} (not recorded: no longer this worker's job)")
         log.info("job %s %s", job.id, what)
 
     def _store(self, job: Job, outcome: Outcome) -> tuple[str, Job | None]:
+        job_id = row_id(job)
         with write_session(self.engine) as session:
             if outcome.ok:
-                return "succeeded", crud.finish_job(session, job.id, self.name, outcome.result or {})
+                return "succeeded", crud.finish_job(session, job_id, self.name, outcome.result or {})
             if outcome.error == "cancelled":
                 done = crud.fail_job(
-                    session, job.id, self.name, "cancelled by request", status=JobStatus.CANCELLED
+                    session, job_id, self.name, "cancelled by request", status=JobStatus.CANCELLED
                 )
                 return "cancelled; its process is gone", done
-            done = crud.fail_job(session, job.id, self.name, outcome.error or "failed", outcome.traceback)
+            done = crud.fail_job(session, job_id, self.name, outcome.error or "failed", outcome.traceback)
             return f"failed: {outcome.error}", done
 
 

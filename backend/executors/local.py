@@ -87,7 +87,7 @@ class LocalExecutor:
     name = "local"
 
     def __init__(self, threads: int = 1, start_method: str = "spawn") -> None:
-        self._ctx = mp.get_context(start_method)
+        self._ctx: Any = mp.get_context(start_method)  # typeshed's BaseContext lacks Process
         self._threads = threads
 
     def start(self, job_id: int, kind: str, params: dict[str, Any], log_path: Path) -> LocalRunning:
