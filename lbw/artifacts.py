@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import hashlib
 import json
 import os
 import subprocess
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -25,13 +27,25 @@ def runs_dir() -> Path:
 OMIT_DEFAULT = {"omit_default": True}  # field metadata: a field added later keeps old keys valid
 
 
+@functools.cache
+def _float_fields(cls: type) -> frozenset[str]:
+    """The fields of a dataclass annotated ``float`` (or ``float | None``)."""
+    hints = typing.get_type_hints(cls)
+    return frozenset(f.name for f in dataclasses.fields(cls) if hints[f.name] in (float, float | None))
+
+
 def _plain(value: Any) -> Any:
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {
-            f.name: _plain(getattr(value, f.name))
-            for f in dataclasses.fields(value)
-            if not (f.metadata.get("omit_default") and getattr(value, f.name) == f.default)
-        }
+        floats = _float_fields(type(value))
+        out = {}
+        for f in dataclasses.fields(value):
+            v = getattr(value, f.name)
+            if f.metadata.get("omit_default") and v == f.default:
+                continue
+            if f.name in floats and isinstance(v, int) and not isinstance(v, bool):
+                v = float(v)  # DriveConfig(minutes=60) is the same config as minutes=60.0
+            out[f.name] = _plain(v)
+        return out
     if isinstance(value, enum.Enum):
         return value.value
     if isinstance(value, (list, tuple)):

@@ -1,0 +1,36 @@
+"""Artifact keys: the content hashes that name runs/ folders."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from lbw.artifacts import config_hash
+from lbw.data.collect import CollectConfig
+from lbw.data.drive import DriveConfig
+from lbw.train.bc import TrainConfig
+
+
+def test_keys_of_existing_configs_do_not_move() -> None:
+    """Every stored dataset and model is found by these keys: a change here orphans runs/ (bump
+    the format's VERSION instead when a config's meaning changes)."""
+    assert CollectConfig().key() == "734d6eaad7254e48"
+    assert CollectConfig(drive=DriveConfig(minutes=60.0)).key() == "f6bf83de73491e93"  # docs/policy.md
+    assert config_hash(TrainConfig()) == "84b7e0dc1d961ec4"
+
+
+def test_an_int_given_for_a_float_field_names_the_same_config() -> None:
+    assert (
+        CollectConfig(drive=DriveConfig(minutes=60)).key()
+        == CollectConfig(drive=DriveConfig(minutes=60.0)).key()
+    )
+    assert config_hash(TrainConfig(lr=1)) == config_hash(TrainConfig(lr=1.0))
+
+    @dataclass(frozen=True)
+    class Mixed:
+        count: int = 3
+        scale: float | None = None
+        flag: bool = True
+
+    assert config_hash(Mixed(scale=2)) == config_hash(Mixed(scale=2.0))
+    assert config_hash(Mixed(count=3)) != config_hash(Mixed(count=4))
+    assert config_hash(Mixed(flag=True)) != config_hash(Mixed(flag=False))
