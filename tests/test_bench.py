@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from lbw.bench import runner
 from lbw.bench.runner import BenchConfig, BenchError, bench, bench_path, is_done
 from lbw.bev.render import BevConfig
 from lbw.model.checkpoint import save_checkpoint
@@ -28,8 +29,10 @@ def test_expert_bench_is_stored_reused_and_resumed(tmp_path, monkeypatch) -> Non
     files = sorted((bench_path(config) / "episodes").glob("*.json"))
     assert [f.stem for f in files] == ["nc-empty-Town02-r00-s0", "nc-empty-Town02-r00-s1"]
     stamps = [f.stat().st_mtime_ns for f in files]
+    monkeypatch.setattr(runner, "code_version", lambda: {"commit": "a later checkout"})
     again = bench(config)
     assert again.reused and [f.stat().st_mtime_ns for f in files] == stamps  # nothing reran
+    assert again.meta["code"] == first.meta["code"]  # the code that ran the episodes, not today's
     files[1].unlink()
     resumed = bench(config)
     assert not resumed.reused and resumed.meta["reused_episodes"] == 1

@@ -135,6 +135,16 @@ def _read_episode(path: Path) -> EpisodeResult | None:
         return None  # torn or stale: the episode runs again
 
 
+def _stored_code(folder: Path) -> dict[str, Any] | None:
+    """The code version of the run that did the folder's work (``None`` if it cannot be read):
+    a run that reuses every episode ran none of them, so it does not stamp its own."""
+    try:
+        code = json.loads((folder / META_FILE).read_text()).get("code")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return code if isinstance(code, dict) else None
+
+
 def _write_json(path: Path, data: dict[str, Any]) -> None:
     """Whole or not at all: a killed worker never leaves half a file behind."""
     tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
@@ -271,7 +281,7 @@ def bench(
         "key": folder.name,
         "config": config_dict(config),
         "town": config.town_name,
-        "code": code_version(),
+        "code": code_version() if todo else _stored_code(folder),
         "summary": summarize(episodes),
         "reused_episodes": len(done),
         "wall_s": round(time.perf_counter() - t0, 1),
