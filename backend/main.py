@@ -64,6 +64,7 @@ def create_app(
         try:
             yield
         finally:
+            gc.unfreeze()  # an app made again in this process (tests) starts from a clean slate
             if app.state.pool is not None:
                 await run_in_threadpool(app.state.pool.stop)
             if engine is None:

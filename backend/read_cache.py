@@ -69,19 +69,19 @@ class Entry:
 
 
 def accepts_gzip(headers: Headers) -> bool:
-    """Whether an ``Accept-Encoding`` header allows gzip (``gzip`` or ``*``, not with ``q=0``)."""
+    """Whether ``Accept-Encoding`` allows gzip: named with a q above 0, or else ``*`` with one."""
+    weights: dict[str, float] = {}
     for name, value in headers:
         if name.lower() != b"accept-encoding":
             continue
         for token in value.decode("latin-1").lower().split(","):
             coding, *params = (part.strip() for part in token.split(";"))
             q = next((p[2:] for p in params if p.startswith("q=")), "1")
-            if coding in ("gzip", "*"):
-                try:
-                    return float(q) > 0
-                except ValueError:
-                    return False
-    return False
+            try:
+                weights[coding] = float(q)
+            except ValueError:
+                weights[coding] = 0.0  # a weight we cannot read allows nothing
+    return weights.get("gzip", weights.get("*", 0.0)) > 0
 
 
 def sqlite_file(url: str) -> Path | None:
@@ -107,10 +107,13 @@ class ReadCache:
         if self.database is None or not self.database.exists():
             return None
         if self._conn is None:
-            self._conn = sqlite3.connect(self.database, check_same_thread=False, isolation_level=None)
+            # it runs on the event loop: a busy file answers uncached rather than stalling it
+            self._conn = sqlite3.connect(
+                self.database, check_same_thread=False, isolation_level=None, timeout=0.05
+            )
         try:
             row = self._conn.execute(VERSION_QUERIES[path]).fetchone()
-        except sqlite3.OperationalError:  # a database without the counters (not made by init_db)
+        except sqlite3.OperationalError:  # no counters (not made by init_db), or the file is busy
             return None
         return None if row is None else (path, int(row[0]))
 
@@ -125,23 +128,26 @@ class ReadCache:
             return
         key = path.encode() + b"?" + scope.get("query_string", b"")
         entry = self._entries.get(key)
-        if entry is not None and entry.version != version:
-            entry = None
-        if entry is None and (key, version) in self._inflight:
-            entry = await asyncio.shield(self._inflight[key, version])  # None: it was not cacheable
-        if entry is not None:
-            headers, body = entry.variant(accepts_gzip(scope.get("headers", [])))
-            await send({"type": "http.response.start", "status": 200, "headers": headers})
-            await send({"type": "http.response.body", "body": body})
-        else:
-            await self._compute(key, version, scope, receive, send)
+        if entry is None or entry.version != version:
+            computing = self._inflight.get((key, version))
+            if computing is None:
+                await self._compute(key, version, scope, receive, send)
+                return
+            entry = await asyncio.shield(computing)
+            if entry is None:  # that answer was not a 200 (an unknown ablation, an error): ours alone
+                await self.app(scope, receive, send)
+                return
+        headers, body = entry.variant(accepts_gzip(scope.get("headers", [])))
+        await send({"type": "http.response.start", "status": 200, "headers": headers})
+        await send({"type": "http.response.body", "body": body})
 
     async def _compute(
         self, key: bytes, version: Version, scope: Scope, receive: Receive, send: Send
     ) -> None:
-        """Run the app for this request, keeping a complete 200 answer for the next ones. The
-        version was read before the computation began, so a commit during it makes a miss next
-        time rather than a stale answer kept under the new version."""
+        """Run the app for this request, keeping a complete 200 answer for the next ones and
+        handing it to the requests that wait for it (``None`` when there is none: an error, a
+        cancelled request). The version was read before the computation began, so a commit during
+        it makes a miss next time rather than a stale answer kept under the new version."""
         future: asyncio.Future = asyncio.get_running_loop().create_future()
         self._inflight[key, version] = future
         start: Message = {}
@@ -160,9 +166,13 @@ class ReadCache:
             await self.app(scope, receive, capture)
             if start.get("status") == 200:
                 entry = Entry(version, list(start["headers"]), bytes(body))
-                if len(self._entries) >= MAX_ENTRIES:
-                    self._entries.clear()
-                self._entries[key] = entry
+                kept = self._entries.get(key)
+                if kept is None or kept.version[1] <= version[1]:  # never over a newer answer
+                    if len(self._entries) >= MAX_ENTRIES:
+                        self._entries.clear()
+                    self._entries[key] = entry
         finally:
-            del self._inflight[key, version]
-            future.set_result(entry)
+            if not future.done():
+                future.set_result(entry)
+            if self._inflight.get((key, version)) is future:
+                del self._inflight[key, version]

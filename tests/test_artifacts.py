@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from lbw.artifacts import config_hash
+from lbw.bench.runner import BenchConfig
 from lbw.data.collect import CollectConfig
 from lbw.data.drive import DriveConfig
 from lbw.train.bc import TrainConfig
@@ -24,6 +25,8 @@ def test_an_int_given_for_a_float_field_names_the_same_config() -> None:
         == CollectConfig(drive=DriveConfig(minutes=60.0)).key()
     )
     assert config_hash(TrainConfig(lr=1)) == config_hash(TrainConfig(lr=1.0))
+    expert = {"model": "expert", "suite": "nc-empty"}
+    assert BenchConfig(**expert, max_seconds=4).key() == BenchConfig(**expert, max_seconds=4.0).key()
 
     @dataclass(frozen=True)
     class Mixed:

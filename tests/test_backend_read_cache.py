@@ -121,4 +121,35 @@ def test_accept_encoding_parsing() -> None:
 
     assert ok("gzip") and ok("gzip, deflate, br") and ok("br;q=1.0, GZIP;q=0.5") and ok("*")
     assert not ok("identity") and not ok("gzip;q=0") and not ok("br") and not ok("gzip;q=x")
+    assert ok("*;q=0, gzip") and not ok("gzip;q=0, *")  # a coding named outright beats *
     assert not accepts_gzip([]) and not accepts_gzip([(b"host", b"gzip")])
+
+
+def test_waiters_of_an_answer_that_is_not_kept_get_their_own(tmp_path) -> None:
+    """Requests waiting on a computation that ends in a 404 (or an error) each run the app
+    themselves, at once or staggered; none is left hanging and nothing is kept."""
+    db = tmp_path / "lbw.db"
+    init_db(make_engine(f"sqlite:///{db}"))
+    calls = []
+
+    async def missing_app(scope, receive, send) -> None:
+        calls.append(1)
+        await asyncio.sleep(0.02)
+        await send({"type": "http.response.start", "status": 404, "headers": []})
+        await send({"type": "http.response.body", "body": b"no such ablation"})
+
+    async def burst() -> list[int]:
+        cache = ReadCache(missing_app, db)
+        transport = httpx.ASGITransport(app=cache)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
+
+            async def get(delay: float) -> int:
+                await asyncio.sleep(delay)
+                return (await c.get("/api/results?ablation=7")).status_code
+
+            codes = await asyncio.wait_for(asyncio.gather(*(get(k * 0.005) for k in range(30))), 10)
+        assert not cache._inflight and not cache._entries
+        return codes
+
+    assert asyncio.run(burst()) == [404] * 30
+    assert len(calls) >= 2  # the first computation was shared, then each waiter asked alone

@@ -81,7 +81,7 @@ class BenchConfig:
             "suite": self.suite,
             "town": self.town_name,
             "seed": self.seed,
-            "max_seconds": self.max_seconds,
+            "max_seconds": None if self.max_seconds is None else float(self.max_seconds),
         }
         return config_hash(identity, salt=f"bench-v{BENCH_VERSION}")
 
@@ -136,8 +136,9 @@ def _read_episode(path: Path) -> EpisodeResult | None:
 
 
 def _stored_code(folder: Path) -> dict[str, Any] | None:
-    """The code version of the run that did the folder's work (``None`` if it cannot be read):
-    a run that reuses every episode ran none of them, so it does not stamp its own."""
+    """The code version in the folder's meta.json: the latest run that played episodes there
+    (``None`` if it cannot be read). A run that reuses every episode played none, so it does not
+    stamp its own; episodes played by earlier runs of the folder are not told apart."""
     try:
         code = json.loads((folder / META_FILE).read_text()).get("code")
     except (OSError, ValueError, AttributeError):
