@@ -31,6 +31,7 @@ from lbw.bench.runner import is_done as bench_done
 from lbw.bench.suites import SUITES
 from lbw.data.collect import CollectConfig, collect, dataset_path
 from lbw.data.drive import DriveConfig
+from lbw.sim.town_spec import TownFileError, town_path
 from lbw.sim.world import Traffic
 from lbw.tables import markdown, tables
 from lbw.train.bc import VALIDATION, TrainConfig, Variant, model_dir, model_key_for
@@ -113,6 +114,15 @@ class AblationSpec(BaseModel):
         unknown = [s for s in v if s not in SUITES]
         if unknown:
             raise ValueError(f"unknown suite(s) {', '.join(unknown)}; available: {', '.join(SUITES)}")
+        return v
+
+    @field_validator("town")
+    @classmethod
+    def _known_town(cls, v: str) -> str:
+        try:
+            town_path(v)  # a shipped town's name or a town file: refused here, not at the collect step
+        except TownFileError as exc:
+            raise ValueError(str(exc)) from None
         return v
 
     @field_validator("refurbish")
