@@ -19,6 +19,7 @@ from lbw.sim.town_spec import TownFileError
 
 app = typer.Typer(
     add_completion=False,
+    rich_markup_mode="markdown",  # docstrings wrap as paragraphs; "[m]" in a help text is not a style tag
     no_args_is_help=True,
     help="LbW Lab: Learning by Watching on a 2D driving simulator.",
 )
@@ -177,7 +178,7 @@ def collect_cmd(
     seed: Annotated[int, typer.Option(help="World, traffic and sensor-noise seed")] = 0,
     traffic: Annotated[str, typer.Option(help="empty | regular | dense")] = "dense",
     record: Annotated[
-        bool, typer.Option("--record", help="Also record the drive's first minute to <dataset>/drive.rrd")
+        bool, typer.Option("--record", help="Also record the drive's first minute to `<dataset>/drive.rrd`")
     ] = False,
     record_ego_model: Annotated[
         Path | None, typer.Option(help="With --record: an ego model whose refurbished waypoints are recorded")
@@ -185,7 +186,7 @@ def collect_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Drive the expert ego for M simulated minutes and store its ego and LbW samples in
-    runs/datasets/<config hash>/ (reused when it exists)."""
+    `runs/datasets/<config hash>/` (reused when it exists)."""
     from lbw.data.collect import CollectConfig, collect
     from lbw.data.drive import DriveConfig
     from lbw.sim.town import load_town
@@ -278,7 +279,7 @@ def train_cmd(
     device: Annotated[str, typer.Option(help="auto (CUDA if present) | cpu | cuda")] = "auto",
     as_json: JsonOpt = False,
 ) -> None:
-    """Train a waypoint policy on a collection; the model lands in runs/models/<hash>/ (reused
+    """Train a waypoint policy on a collection; the model lands in `runs/models/<hash>/` (reused
     when it exists). val_l1 is measured on the ego samples of a held-out Town02 collection."""
     from lbw.data.collect import collect
     from lbw.data.store import DatasetError
@@ -350,7 +351,7 @@ def bench_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Drive a suite's episodes with a trained model (or the expert) as the ego; finished
-    episodes are stored in runs/bench/<hash>/ and never rerun."""
+    episodes are stored in `runs/bench/<hash>/` and never rerun."""
     from lbw.bench.runner import BenchConfig, BenchError, bench
     from lbw.model.checkpoint import CheckpointError
 
@@ -359,6 +360,10 @@ def bench_cmd(
         if value < 1:
             _fail(f"{name} must be >= 1")
     config = BenchConfig(model=model, suite=suite, town=town_name, seed=seed, episodes=len(specs))
+    try:
+        config.model_file()  # a missing model is refused before a progress bar is drawn
+    except BenchError as exc:
+        _fail(str(exc))
     with _progress() as bar:
         task = bar.add_task(f"bench {Path(model).name} {suite} {town_name}", total=len(specs))
         try:

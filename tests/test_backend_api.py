@@ -78,6 +78,7 @@ def test_an_ablation_becomes_jobs_with_dependencies(client) -> None:
     [
         ({"spec": {**TINY, "variants": ["teleport"]}}, "spec.variants.0"),
         ({"spec": {**TINY, "suites": ["nc-foggy"]}}, "spec.suites"),
+        ({"spec": {**TINY, "town": "Town9"}}, "spec.town"),
         ({"spec": {**TINY, "budgets": [-5]}}, "spec.budgets"),
         ({"spec": {**TINY, "episodes": 0}}, "spec.episodes"),
         ({"spec": {**TINY, "colour": "red"}}, "spec.colour"),
@@ -279,3 +280,29 @@ def test_health_and_openapi(client) -> None:
     ):
         assert path in paths, path
     assert client.get("/docs").status_code == 200
+
+
+def test_serve_refuses_a_taken_port_before_starting_workers() -> None:
+    import socket
+
+    from backend.main import _bind_problem
+
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        assert "another lbw serve?" in (_bind_problem("127.0.0.1", port) or "")
+    assert _bind_problem("127.0.0.1", port) is None  # free again once the listener is gone
+    assert "cannot resolve host" in (_bind_problem("nosuchhost.invalid", port) or "")
+
+
+def test_api_docs_need_no_internet(client) -> None:
+    """/docs and /redoc load their scripts and styles from the service, not from a CDN."""
+    import re
+
+    for page in ("/docs", "/redoc"):
+        html = client.get(page).text
+        assets = re.findall(r'(?:src|href)="([^"]+)"', html)
+        assert assets and all(a.startswith("/") for a in assets), assets
+        assert all(client.get(a).status_code == 200 for a in assets)
+        assert "cdn." not in html
