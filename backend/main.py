@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import socket
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -18,6 +19,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
 
@@ -70,7 +72,9 @@ def create_app(
             if engine is None:
                 db.dispose()
 
-    app = FastAPI(
+    # FastAPI's /docs page loads Swagger UI from a CDN; this subclass serves it from the package,
+    # so the page works on a machine without internet
+    app = FastAPIOffline(
         title="LbW Lab",
         version=lbw.__version__,
         lifespan=lifespan,
@@ -115,6 +119,25 @@ def _add_error_handlers(app: FastAPI) -> None:
         return JSONResponse({"detail": str(exc)}, status_code=status.HTTP_503_SERVICE_UNAVAILABLE)
 
 
+def _bind_problem(host: str, port: int) -> str | None:
+    """Why a listening socket could not take ``host:port`` now (``None``: it could). The probe
+    sets SO_REUSEADDR as uvicorn does, so only a live listener counts as taken."""
+    try:
+        family, kind, proto, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
+    except socket.gaierror as exc:
+        return f"cannot resolve host {host!r} ({exc.strerror}); give an address with --host or LBW_HOST"
+    try:
+        with socket.socket(family, kind, proto) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind(address)
+    except OSError as exc:
+        return (
+            f"cannot listen on {host}:{port} ({exc.strerror}; another lbw serve?); "
+            "pick another port with --port or LBW_PORT"
+        )
+    return None
+
+
 def serve(
     host: str | None = None,
     port: int | None = None,
@@ -128,6 +151,8 @@ def serve(
     given = {"host": host, "port": port, "workers": workers, "access_log": access_log}
     update: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     settings = Settings(**update) if update else get_settings()
+    if problem := _bind_problem(settings.host, settings.port):  # before workers start on the database
+        raise SystemExit(f"error: {problem}")
     log.info("dashboard and API at http://%s:%s (OpenAPI at /docs)", settings.host, settings.port)
     uvicorn.run(
         create_app(settings),
