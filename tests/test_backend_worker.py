@@ -4,6 +4,7 @@ service restart, cancelling a running job, and kill -9 of a worker in the middle
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -122,6 +123,7 @@ def test_tiny_ablation_end_to_end_across_a_killed_service(runs) -> None:
         assert train["attempts"] == 2 and train["result"]["val_l1"] is None
         log = client.get(f"/api/jobs/{train['id']}/log").text
         assert "stopped heart-beating" in log and log.count("claimed by") == 2 and "succeeded" in log
+        assert re.search(r"lbw\.job: +100% ", log)  # the step's progress is in its log too
         table = parent["result"]["tables"]
         assert table["expert"] == {"nc-empty": 100.0} and table["table1"]["ego"]["0.1"]["nc-empty"]["n"] == 1
         cells = {c["variant"]: c for c in client.get("/api/results").json()["cells"]}

@@ -115,13 +115,18 @@ def job_main(kind: str, params: dict, conn: Connection, log_path: str, parent: i
     _watch_parent(parent)
     _log_to(Path(log_path))
     os.environ["OMP_NUM_THREADS"] = str(threads)
-    last = [0.0]
+    last, logged = [0.0], [-1]
+    progress_log = logging.getLogger("lbw.job")
 
     def on_progress(fraction: float, message: str) -> None:
         now = time.monotonic()
         if now - last[0] >= PROGRESS_EVERY_S or fraction >= 1.0:
             last[0] = now
             conn.send(("progress", float(fraction), str(message)))
+        decile = int(10 * min(max(fraction, 0.0), 1.0))
+        if decile > logged[0]:  # the log gets a line per tenth of the way (11 at most)
+            logged[0] = decile
+            progress_log.info("%3.0f%% %s", 100 * fraction, message)
 
     try:
         import torch
