@@ -19,7 +19,7 @@ from sqlalchemy import inspect as sa_inspect
 from sqlmodel import Session, col, func, select
 
 from backend import queue
-from backend.errors import NotFound
+from backend.db import get_row
 from backend.models import (
     TERMINAL,
     Ablation,
@@ -91,15 +91,13 @@ def list_jobs(
     """A page of the queue as the API shows it, with the total count. The rows are read as plain
     columns and validated once as a list: ORM objects first cost twice as much, and this is the
     read the dashboard polls."""
-    where = [
-        clause
-        for value, clause in [
-            (status, Job.status == status),
-            (kind, Job.kind == kind),
-            (ablation, Job.ablation_id == ablation),
-        ]
-        if value is not None
-    ]
+    where = []
+    if status is not None:
+        where.append(col(Job.status) == status)
+    if kind is not None:
+        where.append(col(Job.kind) == kind)
+    if ablation is not None:
+        where.append(col(Job.ablation_id) == ablation)
     total = session.exec(select(func.count()).select_from(Job).where(*where)).one()
     page = select(*sa_inspect(Job).columns).where(*where).order_by(col(Job.id)).offset(offset).limit(limit)
     rows = session.execute(page).mappings().all()
@@ -158,10 +156,7 @@ def submit_ablation(
 
 
 def get_ablation(session: Session, ablation_id: int) -> Ablation:
-    ablation = session.get(Ablation, ablation_id)
-    if ablation is None:
-        raise NotFound("ablation", ablation_id)
-    return ablation
+    return get_row(session, Ablation, ablation_id, "ablation")
 
 
 def settle_ablation(session: Session, ablation_id: int | None) -> None:

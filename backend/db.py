@@ -11,11 +11,16 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TypeVar
 
 from sqlalchemy import Engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.pool import NullPool, StaticPool
 from sqlmodel import Session, SQLModel, create_engine
+
+from backend.errors import NotFound
+
+T = TypeVar("T", bound=SQLModel)
 
 BUSY_TIMEOUT_MS = 30_000
 """How long a statement waits for another writer's lock [ms]."""
@@ -95,6 +100,14 @@ def init_db(engine: Engine) -> None:
         SQLModel.metadata.create_all(conn)
         for statement in _CHANGE_COUNTERS:
             conn.execute(text(statement))
+
+
+def get_row(session: Session, table: type[T], row_id: int, what: str) -> T:
+    """The row of ``table`` with id ``row_id``; ``NotFound`` (a 404) naming it as ``what``."""
+    row = session.get(table, row_id)
+    if row is None:
+        raise NotFound(what, row_id)
+    return row
 
 
 @contextmanager

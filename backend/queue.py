@@ -20,7 +20,8 @@ from sqlalchemy import and_, exists, func, update
 from sqlalchemy.orm import aliased
 from sqlmodel import Session, col, select
 
-from backend.errors import Conflict, NotFound
+from backend.db import get_row
+from backend.errors import Conflict
 from backend.models import TERMINAL, Job, JobDep, JobKind, JobStatus, row_id, utcnow
 
 log = logging.getLogger(__name__)
@@ -73,10 +74,7 @@ def enqueue(
 
 
 def get(session: Session, job_id: int) -> Job:
-    job = session.get(Job, job_id)
-    if job is None:
-        raise NotFound("job", job_id)
-    return job
+    return get_row(session, Job, job_id, "job")
 
 
 def deps_of(session: Session, job_ids: list[int]) -> dict[int, list[int]]:

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Query
 from sqlmodel import col, select
 
 from backend.api.deps import SQL_INT_MAX, SessionDep, SettingsDep
-from backend.errors import NotFound
+from backend.db import get_row
 from backend.models import BenchResult, Episode, EpisodePublic, EpisodesPublic
 
 router = APIRouter(prefix="/episodes", tags=["episodes"])
@@ -30,8 +30,7 @@ def recording_url(runs_dir: Path, recording: str | None) -> str | None:
 def list_episodes(
     result: Annotated[int, Query(ge=0, le=SQL_INT_MAX)], session: SessionDep, settings: SettingsDep
 ) -> EpisodesPublic:
-    if session.get(BenchResult, result) is None:
-        raise NotFound("result", result)
+    get_row(session, BenchResult, result, "result")
     rows = session.exec(select(Episode).where(Episode.result_id == result).order_by(col(Episode.id))).all()
     data = [
         EpisodePublic.model_validate(

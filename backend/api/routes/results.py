@@ -8,7 +8,8 @@ from fastapi import APIRouter, Query, Response
 
 from backend import crud
 from backend.api.deps import SQL_INT_MAX, IdPath, IdQuery, SessionDep, json_response
-from backend.errors import InvalidRequest, NotFound
+from backend.db import get_row
+from backend.errors import InvalidRequest
 from backend.models import BenchResult, BenchResultPublic, ResultsPublic
 
 router = APIRouter(prefix="/results", tags=["results"])
@@ -57,7 +58,4 @@ def results_table(
 
 @router.get("/{result_id}")
 def get_result(result_id: IdPath, session: SessionDep) -> BenchResultPublic:
-    row = session.get(BenchResult, result_id)
-    if row is None:
-        raise NotFound("result", result_id)
-    return BenchResultPublic.model_validate(row)
+    return BenchResultPublic.model_validate(get_row(session, BenchResult, result_id, "result"))

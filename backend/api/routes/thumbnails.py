@@ -9,6 +9,7 @@ from fastapi.responses import FileResponse
 
 from backend import thumbnails
 from backend.api.deps import IdPath, SessionDep, SettingsDep
+from backend.db import get_row
 from backend.errors import NotFound
 from backend.models import Episode
 
@@ -18,9 +19,7 @@ router = APIRouter(prefix="/episodes", tags=["episodes"])
 @router.get("/{episode_id}/thumbnail", response_class=FileResponse)
 def episode_thumbnail(episode_id: IdPath, session: SessionDep, settings: SettingsDep) -> FileResponse:
     """404 when the episode has no recording (or its file is gone)."""
-    episode = session.get(Episode, episode_id)
-    if episode is None:
-        raise NotFound("episode", episode_id)
+    episode = get_row(session, Episode, episode_id, "episode")
     recording = Path(episode.recording) if episode.recording else None
     if recording is None or not recording.is_file():
         raise NotFound("recording of episode", episode_id)
