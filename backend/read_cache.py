@@ -36,7 +36,8 @@ Receive = Callable[[], Awaitable[Message]]
 Send = Callable[[Message], Awaitable[None]]
 App = Callable[[Scope, Receive, Send], Awaitable[None]]
 Headers = list[tuple[bytes, bytes]]
-Version = tuple[str, int]
+Version = int
+"""The answer of a path's version query; the cache key already names the path."""
 VERSION_QUERIES = {
     "/api/jobs": "PRAGMA data_version",
     "/api/results": f"SELECT n FROM change_counter WHERE topic = '{RESULTS_TOPIC}'",
@@ -115,7 +116,7 @@ class ReadCache:
             row = self._conn.execute(VERSION_QUERIES[path]).fetchone()
         except sqlite3.OperationalError:  # no counters (not made by init_db), or the file is busy
             return None
-        return None if row is None else (path, int(row[0]))
+        return None if row is None else int(row[0])
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         path = scope.get("path")
@@ -167,7 +168,7 @@ class ReadCache:
             if start.get("status") == 200:
                 entry = Entry(version, list(start["headers"]), bytes(body))
                 kept = self._entries.get(key)
-                if kept is None or kept.version[1] <= version[1]:  # never over a newer answer
+                if kept is None or kept.version <= version:  # never over a newer answer
                     if len(self._entries) >= MAX_ENTRIES:
                         self._entries.clear()
                     self._entries[key] = entry
