@@ -3,7 +3,8 @@
 Each route set gets 25 start/goal pairs drawn with a fixed seed, with route lengths in the town's
 range, every one checked drivable by the expert alone on an empty town. The Town03 adaptation
 sets (``t3-nocrash``, ``t3-ob``) keep only routes that pass at least one held-out maneuver
-(lbw.sim.maneuvers). Sets already in a file are kept as they are unless ``--redo`` is given. Run:
+(lbw.sim.maneuvers). Town01 also gets ``dev``, the development set of the ``dev-*`` suites.
+Sets already in a file are kept as they are unless ``--redo`` is given. Run:
 
     python scripts/make_routes.py Town01 Town02 Town03 [--redo]
 """
@@ -24,6 +25,9 @@ from lbw.sim.world import COLLISIONS, World, WorldConfig
 LENGTHS = {"Town01": (250.0, 600.0), "Town02": (150.0, 400.0), "Town03": (250.0, 600.0)}
 SET_SEEDS = {"nocrash": 11, "ob": 22}
 HELD_OUT_SETS = {"t3-nocrash": 33, "t3-ob": 44}  # Town03 only
+# development routes in the training town: controllers, defaults and model selection are chosen
+# on these (PROTOCOL.md), never on the test towns' suites
+DEV_SETS = {"Town01": {"dev": 55}}
 PER_SET = 25
 
 
@@ -48,7 +52,7 @@ def make(town_name: str, keep: dict[str, list]) -> dict:
     lo, hi = LENGTHS.get(town_name, (250.0, 600.0))
     lanes = [lane for lane in town.road_lanes() if lane.length > 20]
     held, _ = adaptation_split(town_name)
-    sets = {**SET_SEEDS, **(HELD_OUT_SETS if held else {})}
+    sets = {**SET_SEEDS, **(HELD_OUT_SETS if held else {}), **DEV_SETS.get(town_name, {})}
     out: dict[str, list] = {}
     for name, seed in sets.items():
         if name in keep:

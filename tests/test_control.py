@@ -12,11 +12,26 @@ from lbw.bench.episode import EpisodeRun, Outcome, run_episode, run_episodes
 from lbw.bench.suites import EpisodeSpec
 from lbw.bev.render import BevConfig
 from lbw.control.agent import LearnedAgent
-from lbw.control.pid import ControllerConfig, PidController, arc_curvature, point_on_arc, target_speed
-from lbw.control.policy import RouteFollower
+from lbw.control.pid import (
+    ControllerConfig,
+    Lateral,
+    Longitudinal,
+    PidController,
+    arc_curvature,
+    fit_circle,
+    path_point,
+    point_on_arc,
+    project_on_circle,
+    speed_plan,
+    target_speed,
+)
+from lbw.control.policy import ExpertPolicy, OraclePolicy, RouteFollower, oracle_waypoints
 from lbw.model.checkpoint import Checkpoint
 from lbw.model.waypoint_net import ModelConfig, WaypointNet
-from lbw.sim.town import Movement
+from lbw.sim.expert import ExpertConfig, planned_distances
+from lbw.sim.routes_table import RouteTable
+from lbw.sim.town import Movement, load_town
+from lbw.sim.vehicles import VehicleParams
 
 
 def straight(speed: float, k: int = 5, dt: float = 0.5) -> np.ndarray:
@@ -35,28 +50,64 @@ def test_arc_fit_and_aim_point() -> None:
     assert target_speed(straight(6.0), ControllerConfig()) == pytest.approx(6.0)
 
 
+LBC = ControllerConfig(lateral=Lateral.TANGENT_ARC, longitudinal=Longitudinal.LBC, aim_left=3)
+
+
 def test_pid_brakes_below_one_metre_per_second() -> None:
-    pid = PidController()
-    steer, throttle, brake = pid.control(straight(0.3), speed=4.0, command=Movement.FOLLOW)
-    assert brake == 1.0 and throttle == 0.0
-    steer, throttle, brake = pid.control(straight(6.0), speed=2.0, command=Movement.FOLLOW)
-    assert brake == 0.0 and throttle > 0.0
-    steer, throttle, brake = pid.control(straight(3.0), speed=9.0, command=Movement.FOLLOW)
+    for cfg in (LBC, ControllerConfig()):
+        pid = PidController(cfg)
+        steer, throttle, brake = pid.control(straight(0.3), speed=4.0, command=Movement.FOLLOW)
+        assert brake == 1.0 and throttle == 0.0
+        steer, throttle, brake = pid.control(straight(6.0), speed=2.0, command=Movement.FOLLOW)
+        assert brake == 0.0 and throttle > 0.0
+    steer, throttle, brake = PidController(LBC).control(straight(3.0), speed=9.0, command=Movement.FOLLOW)
     assert throttle == 0.0 and 0.0 < brake < 1.0  # well above the target: brake gently
+
+
+def test_plan_longitudinal_brakes_in_proportion_and_follows_the_planned_acceleration() -> None:
+    """The plan fit reads (v, a) off the waypoints; the pedals give that acceleration through the
+    vehicle's own limits, braking in proportion when too fast (LBC coasted up to +2 m/s)."""
+    cfg = ControllerConfig(longitudinal=Longitudinal.PLAN, speed_gain=1.0)
+    t = cfg.waypoint_dt * np.arange(1, 6)
+    accelerating = np.stack([4.0 * t + 0.5 * 1.5 * t**2, np.zeros(5)], -1)
+    v, a = speed_plan(accelerating, cfg)
+    assert v == pytest.approx(4.0, abs=1e-9) and a == pytest.approx(1.5, abs=1e-9)
+    vp = cfg.vehicle
+    _, throttle, brake = PidController(cfg).control(accelerating, speed=4.0, command=Movement.FOLLOW)
+    assert brake == 0.0 and throttle == pytest.approx((1.5 + vp.rolling_decel) / vp.max_accel)
+    _, throttle, brake = PidController(cfg).control(straight(5.0), speed=6.0, command=Movement.FOLLOW)
+    assert throttle == 0.0 and brake == pytest.approx((1.0 - vp.rolling_decel) / vp.max_brake)
+
+
+def test_circle_fit_projection_and_path_point() -> None:
+    r = 10.0
+    phi = np.linspace(0.0, 1.0, 6)
+    pts = np.stack([r * np.sin(phi), r - r * np.cos(phi)], -1)  # through the origin, centre (0, 10)
+    centre, radius = fit_circle(pts)
+    assert np.allclose(centre, [0.0, 10.0], atol=1e-6) and radius == pytest.approx(10.0, abs=1e-6)
+    assert fit_circle(straight(5.0)) is None
+    off = np.array([5.0, 0.0])
+    assert np.linalg.norm(project_on_circle(off, (centre, radius)) - centre) == pytest.approx(10.0)
+    wp = np.array([[1.0, 0.0], [2.0, 0.0], [2.0, 1.0], [2.0, 2.0], [2.0, 2.0]])
+    assert np.allclose(path_point(wp, 2.5), [2.0, 0.5])
+    assert np.allclose(path_point(wp, 5.0), [2.0, 3.0])  # past the end: along the last real segment
+    assert np.allclose(path_point(np.zeros((5, 2)), 3.0), [3.0, 0.0])  # standing: straight ahead
 
 
 def test_pid_steers_towards_the_waypoints() -> None:
     left = np.stack([np.linspace(2, 10, 5), np.linspace(0.2, 3.0, 5)], -1)
-    assert PidController().control(left, 5.0, Movement.LEFT)[0] > 0.05
-    assert PidController().control(left * [1, -1], 5.0, Movement.RIGHT)[0] < -0.05
-    assert abs(PidController().control(straight(5.0), 5.0, Movement.FOLLOW)[0]) < 1e-9
+    for lateral in Lateral:
+        cfg = ControllerConfig(lateral=lateral)
+        assert PidController(cfg).control(left, 5.0, Movement.LEFT)[0] > 0.05, lateral
+        assert PidController(cfg).control(left * [1, -1], 5.0, Movement.RIGHT)[0] < -0.05, lateral
+        assert abs(PidController(cfg).control(straight(5.0), 5.0, Movement.FOLLOW)[0]) < 1e-9, lateral
 
 
 def test_pid_follows_route_waypoints_in_the_simulator() -> None:
     """Waypoints read off the true route, through the PID: the ego reaches the goal of an
     nc-empty episode without touching anything or leaving the road."""
     run = EpisodeRun(EpisodeSpec("nc-empty", "Town02", 4, 0))  # 156 m: straights and a left turn
-    policy = RouteFollower(speed=6.0)
+    policy = RouteFollower(speed=6.0, controller=LBC)
     state = policy.start(run.world, run.seed)
     worst = 0.0
     while not run.done:
@@ -69,6 +120,76 @@ def test_pid_follows_route_waypoints_in_the_simulator() -> None:
     # [m] from the route's centre line: aiming 1-1.5 s ahead, the controller cuts the tight
     # junction corners of Town02 by about 2 m, but never leaves the road
     assert worst < 2.5
+
+
+def _max_deviation_and_result(policy, spec: EpisodeSpec):  # noqa: ANN001, ANN202
+    run = EpisodeRun(spec)
+    state = policy.start(run.world, run.seed)
+    worst = 0.0
+    while not run.done:
+        run.step(policy.act([run.world], [state])[0])
+        worst = max(worst, abs(run.lateral_deviation()))
+    return worst, run.result()
+
+
+def test_oracle_drives_a_town01_route_with_both_turns_inside_its_lane() -> None:
+    """The true route at the expert's planned speeds through the default controller: the goal of
+    a Town01 development route with left and right turns, never more than 0.5 m outside its lane
+    (lane 3.5 m, car 2 m: the centre at most 1.25 m off the centre line), and within 0.2 m of the
+    expert's own deviation in every turn."""
+    spec = EpisodeSpec("dev-nc-empty", "Town01", 10, 10)  # 268 m: left and right turns
+    town = load_town("Town01")
+    slack = (town.lane_width - VehicleParams().width) / 2 + 0.5
+    worst, oracle = _max_deviation_and_result(OraclePolicy(), spec)
+    _, expert = _max_deviation_and_result(ExpertPolicy(), spec)
+    assert oracle.outcome == Outcome.SUCCESS, oracle.reason
+    assert oracle.turn_deviation["left"] and oracle.turn_deviation["right"]
+    assert worst <= slack, worst
+    assert oracle.off_road_steps == 0
+    # the footprint grazes the opposite lane at tight right-turn exits, the expert's too (12 steps here)
+    assert oracle.opposite_lane_steps <= expert.opposite_lane_steps + 5
+    for side in ("left", "right"):
+        assert len(oracle.turn_deviation[side]) == len(expert.turn_deviation[side])
+        for mine, theirs in zip(oracle.turn_deviation[side], expert.turn_deviation[side], strict=True):
+            assert mine <= theirs + 0.2, (side, mine, theirs)
+
+
+def test_the_old_controller_cuts_turns_the_oracle_catches_it() -> None:
+    """The same waypoints through the first transplant of LBC (circle tangent to the heading,
+    waypoint 3 for left turns) cut the left turn by well over a metre: the oracle test above
+    would fail for it."""
+    spec = EpisodeSpec("dev-nc-empty", "Town01", 10, 10)
+    _, old = _max_deviation_and_result(OraclePolicy(LBC), spec)
+    assert max(old.turn_deviation["left"]) > 1.5
+
+
+def test_oracle_waypoints_follow_the_expert_plan() -> None:
+    """At the start line the expert plans to accelerate (the spacings grow at first); at speed
+    the first waypoint lies about a half-second's travel ahead."""
+    run = EpisodeRun(EpisodeSpec("dev-nc-empty", "Town01", 10, 10))
+    wp = oracle_waypoints(run.world)
+    steps = np.diff(np.concatenate([np.zeros((1, 2)), wp]), axis=0)
+    gaps = np.linalg.norm(steps, axis=1)
+    assert gaps[0] < gaps[1] < gaps[2] and abs(wp[:, 1]).max() < 1.0
+
+
+def test_expert_speed_plan_closed_forms() -> None:
+    """The plan on a straight free road at the speed limit keeps the speed (s = v t); towards a
+    standing obstacle it stops short of it; from rest it accelerates at IDM's 2 m/s^2."""
+    cfg, vp = ExpertConfig(), VehicleParams()
+    table = RouteTable(1, 400)
+    n = 400
+    table.xy[0, :n, 0] = np.arange(n)
+    table.size[0] = n
+    limit, times = 8.0, np.array([0.5, 1.0, 1.5, 2.0, 2.5])
+    free = planned_distances(table, 0, limit, 1e18, 0.0, times, limit, vp, cfg)
+    assert np.allclose(free, limit * times, atol=1e-9)
+    start = planned_distances(table, 0, 0.0, 1e18, 0.0, np.array([0.1]), limit, vp, cfg)
+    assert start[0] == pytest.approx(0.5 * cfg.accel * 0.1**2, rel=1e-6)
+    stop = planned_distances(table, 0, limit, 12.0, 0.0, np.arange(1, 101) * 0.1, limit, vp, cfg)
+    assert np.all(np.diff(stop) >= -1e-12) and stop[-1] < 12.0 and np.diff(stop)[-1] < 1e-3
+    with pytest.raises(ValueError):
+        planned_distances(table, 0, limit, 1e18, 0.0, np.array([0.55, 0.5]), limit, vp, cfg)
 
 
 def _untrained_agent() -> LearnedAgent:

@@ -22,8 +22,9 @@ from lbw.sim.town import load_town
 TOWNS = ["Town01", "Town02", "Town03"]
 
 
-@pytest.mark.parametrize("town", TOWNS)
-@pytest.mark.parametrize("route_set", ["nocrash", "ob"])
+@pytest.mark.parametrize(
+    "town, route_set", [(t, s) for t in TOWNS for s in ("nocrash", "ob")] + [("Town01", "dev")]
+)
 def test_route_sets_have_25_plannable_routes(town: str, route_set: str) -> None:
     t = load_town(town)
     routes = load_routes(town, route_set)
@@ -35,9 +36,27 @@ def test_route_sets_have_25_plannable_routes(town: str, route_set: str) -> None:
         assert 100.0 < route.length < 1200.0
 
 
+def test_dev_suites_are_town01_and_disjoint_from_every_test_suite() -> None:
+    """Development happens on Town01's own routes under traffic seeds no test suite uses, so no
+    dev episode is a test episode (PROTOCOL.md: never tune on the test towns)."""
+    dev = [s for s in SUITES.values() if s.name.startswith("dev-")]
+    assert {s.name for s in dev} == {"dev-nc-empty", "dev-nc-regular", "dev-nc-dense"}
+    test_towns = {s.default_town for s in SUITES.values() if not s.name.startswith("dev-")}
+    test_seeds = {seed for s in SUITES.values() if not s.name.startswith("dev-") for seed in s.traffic_seeds}
+    for s in dev:
+        assert s.default_town == "Town01" and s.default_town not in test_towns
+        assert not set(s.traffic_seeds) & test_seeds and s.end_on_collision
+        assert len(load_routes("Town01", s.route_set)) == 25
+        assert len(suite_episodes(s, s.default_town)) == 50
+    dev_routes = {tuple(r.start) for r in load_routes("Town01", "dev")}
+    for route_set in ("nocrash", "ob"):
+        assert not dev_routes & {tuple(r.start) for r in load_routes("Town01", route_set)}
+
+
 def test_suite_rules() -> None:
     t3 = {"t3-nc-regular", "t3-nc-dense", "t3-ob"}
-    assert set(SUITES) == {"nc-empty", "nc-regular", "nc-dense", "ob"} | t3
+    dev = {"dev-nc-empty", "dev-nc-regular", "dev-nc-dense"}
+    assert set(SUITES) == {"nc-empty", "nc-regular", "nc-dense", "ob"} | t3 | dev
     for name in ("nc-empty", "nc-regular", "nc-dense", "t3-nc-regular", "t3-nc-dense"):
         s = get_suite(name)
         assert s.end_on_collision and s.route_set == ("t3-nocrash" if name in t3 else "nocrash")

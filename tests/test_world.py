@@ -108,6 +108,35 @@ def test_vehicle_building_collision() -> None:
     assert (EventType.COLLISION_STATIC, 0, k) in {(e.type, e.agent, e.counterpart) for e in events}
 
 
+def test_a_contact_is_one_event_however_long_and_whatever_pieces_it_touches() -> None:
+    """Standing in a building for 20 steps is one collision; leaving it and coming back is a
+    second. A concave building is several convex pymunk pieces: sliding from one piece to the
+    next while still inside is the same contact."""
+    w = _world(vehicles=1)
+    k = next(i for i, b in enumerate(w.town.buildings) if not _convex(b) and Polygon(b).area > 200)
+    poly = Polygon(w.town.buildings[k])
+    inside = [np.array(p.coords[0]) for p in (poly.representative_point(), poly.centroid) if poly.contains(p)]
+    start = w.pose[0].copy()
+
+    def hits() -> int:
+        return sum(e.type == EventType.COLLISION_STATIC and e.agent == 0 for e in w.step(BRAKE))
+
+    w.pose[0] = (*inside[0], 0.0)
+    total = hits()
+    minx, miny, maxx, maxy = poly.bounds
+    # walk the car across the whole building, in contact all the way
+    for x in np.linspace(minx, maxx, 40):
+        for y in (miny + 0.3 * (maxy - miny), miny + 0.7 * (maxy - miny)):
+            if poly.buffer(-0.5).contains(Point(x, y)):
+                w.pose[0] = (x, y, 0.0)
+                total += hits()
+    assert total == 1
+    w.pose[0] = start
+    assert hits() == 0
+    w.pose[0] = (*inside[0], 0.0)
+    assert hits() == 1
+
+
 def test_vehicle_light_pole_collision() -> None:
     w = _world(vehicles=1)
     g = w.town.light_groups[0]
@@ -348,6 +377,22 @@ def test_opposite_lane_event() -> None:
     events = w.step(BRAKE)
     assert EventType.OPPOSITE_LANE in _types(events)
     assert EventType.OFF_ROAD not in _types(events)
+
+
+def test_opposite_lane_counts_the_footprint_not_the_centre() -> None:
+    """The car's centre in its own lane but its left side 0.4 m over the centre line: on the
+    opposite lane (the centre alone would not tell)."""
+    town = load_town("Town02")
+    lane = max(town.road_lanes(), key=lambda lane: lane.length)
+    route = plan_route(town, RouteAnchor(lane.id, 10.0), RouteAnchor(lane.id, 40.0))
+    w = World(WorldConfig(town="Town02", traffic="empty"), ego_route=route)
+    half_width = w.config.vehicle.width / 2
+    inside = lane.width / 2 - half_width - 0.2  # [m] to the left: the side 0.2 m inside the lane
+    over = lane.width / 2 - half_width + 0.4  # the side 0.4 m over the centre line
+    for offset, expected in ((inside, False), (over, True)):
+        w.pose[0] = (*lane.position(20.0, offset), float(lane.heading_at(20.0)))
+        assert town.grid.heading(w.pose[0, :2]) == pytest.approx(float(lane.heading_at(20.0)))
+        assert (EventType.OPPOSITE_LANE in _types(w.step(BRAKE))) == expected, offset
 
 
 def _signal_route(town):

@@ -32,8 +32,13 @@ from lbw.bench.summary import summarize
 from lbw.model.checkpoint import MODEL_FILE
 
 Progress = Callable[[float, str], None]
-BENCH_VERSION = 1  # bump when episode rules or the agent change what a config produces
+# bump when episode rules or the agent change what a config produces. 2: collisions counted per
+# contact, collision records and turn deviations, opposite lane by the footprint, the controller
+# chosen on the oracle (its config is part of the key)
+BENCH_VERSION = 2
 EXPERT = "expert"
+ORACLE = "oracle"  # the true route at the expert's planned speeds, through the learned agent's controller
+REFERENCES = (EXPERT, ORACLE)  # policies that need no model file
 META_FILE = "meta.json"
 
 
@@ -43,7 +48,7 @@ class BenchError(ValueError):
 
 @dataclass(frozen=True)
 class BenchConfig:
-    model: str  # a model folder or model.pt, or "expert"
+    model: str  # a model folder or model.pt, "expert" or "oracle"
     suite: str
     town: str | None = None  # None: the suite's test town
     seed: int = 0  # the agent's own randomness (its perception noise)
@@ -59,14 +64,15 @@ class BenchConfig:
         return specs if self.episodes is None else specs[: self.episodes]
 
     def model_file(self) -> Path | None:
-        """The checkpoint file, ``None`` for the expert."""
-        if self.model == EXPERT:
+        """The checkpoint file, ``None`` for the expert and the oracle."""
+        if self.model in REFERENCES:
             return None
         path = Path(self.model)
         path = path / MODEL_FILE if path.is_dir() else path
         if not path.is_file():
             raise BenchError(
-                f"no model checkpoint at {self.model!r} (give a model folder, a model.pt or 'expert')"
+                f"no model checkpoint at {self.model!r} "
+                "(give a model folder, a model.pt, 'expert' or 'oracle')"
             )
         return path
 
@@ -74,15 +80,19 @@ class BenchConfig:
         """The folder's name. The model is named by its file's content, so a moved or copied model
         keeps its results; ``episodes`` is left out, so the first N episodes and the whole suite
         share their episodes."""
+        from lbw.control.pid import ControllerConfig
+
         file = self.model_file()
-        model_id = EXPERT if file is None else hashlib.sha256(file.read_bytes()).hexdigest()[:16]
-        identity = {
+        model_id = self.model if file is None else hashlib.sha256(file.read_bytes()).hexdigest()[:16]
+        identity: dict[str, Any] = {
             "model": model_id,
             "suite": self.suite,
             "town": self.town_name,
             "seed": self.seed,
             "max_seconds": None if self.max_seconds is None else float(self.max_seconds),
         }
+        if self.model != EXPERT:  # the waypoint controller decides what a model's waypoints do
+            identity["controller"] = config_dict(ControllerConfig())
         return config_hash(identity, salt=f"bench-v{BENCH_VERSION}")
 
 
@@ -226,10 +236,15 @@ def _run_inline(
 
 def _policy(config: BenchConfig):
     from lbw.control.agent import LearnedAgent
-    from lbw.control.policy import ExpertPolicy
+    from lbw.control.policy import ExpertPolicy, OraclePolicy
 
+    if config.model == EXPERT:
+        return ExpertPolicy()
+    if config.model == ORACLE:
+        return OraclePolicy()
     file = config.model_file()
-    return ExpertPolicy() if file is None else LearnedAgent(file)
+    assert file is not None
+    return LearnedAgent(file)
 
 
 def bench(

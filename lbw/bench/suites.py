@@ -5,6 +5,11 @@ Routes are data files ``lbw/sim/towns/<Town>.routes.json`` (format ``lbw-routes`
 three NoCrash suites share the ``nocrash`` set (as in NoCrash); ``ob`` has its own; the Town03
 adaptation suites use ``t3-nocrash`` and ``t3-ob``, whose every route passes a held-out maneuver.
 Each route runs under two traffic seeds, so a suite has 50 episodes.
+
+The ``dev-*`` suites are for development, not for reporting: NoCrash's rules on Town01's own
+``dev`` routes (the training town) under traffic seeds of their own (10, 11), disjoint from
+every test suite's routes and seeds. Controllers, defaults and model choices are made on them
+(PROTOCOL.md); the Town02 and Town03 suites only produce the reported numbers.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from lbw.sim.world import Traffic
 ROUTES_FORMAT = "lbw-routes"
 ROUTES_VERSION = 1
 TRAFFIC_SEEDS = (0, 1)
+DEV_TRAFFIC_SEEDS = (10, 11)
 
 
 class SuiteError(ValueError):
@@ -39,6 +45,7 @@ class Suite:
     timeout_extra: float  # [s]
     default_town: str
     success_radius: float = 5.0  # [m]
+    traffic_seeds: tuple[int, ...] = TRAFFIC_SEEDS  # each route runs once under each
 
     def timeout(self, route_length: float) -> float:
         return route_length / self.timeout_speed + self.timeout_extra
@@ -55,6 +62,37 @@ SUITES: dict[str, Suite] = {
         Suite("t3-nc-regular", "t3-nocrash", Traffic.REGULAR, True, 5 / 3.6, 20.0, "Town03"),
         Suite("t3-nc-dense", "t3-nocrash", Traffic.DENSE, True, 5 / 3.6, 20.0, "Town03"),
         Suite("t3-ob", "t3-ob", Traffic.REGULAR, False, 10 / 3.6, 10.0, "Town03"),
+        # development: Town01's own routes and traffic seeds (never reported as results)
+        Suite(
+            "dev-nc-empty",
+            "dev",
+            Traffic.EMPTY,
+            True,
+            5 / 3.6,
+            20.0,
+            "Town01",
+            traffic_seeds=DEV_TRAFFIC_SEEDS,
+        ),
+        Suite(
+            "dev-nc-regular",
+            "dev",
+            Traffic.REGULAR,
+            True,
+            5 / 3.6,
+            20.0,
+            "Town01",
+            traffic_seeds=DEV_TRAFFIC_SEEDS,
+        ),
+        Suite(
+            "dev-nc-dense",
+            "dev",
+            Traffic.DENSE,
+            True,
+            5 / 3.6,
+            20.0,
+            "Town01",
+            traffic_seeds=DEV_TRAFFIC_SEEDS,
+        ),
     ]
 }
 
@@ -115,4 +153,4 @@ class EpisodeSpec:
 def suite_episodes(suite: Suite, town: str) -> list[EpisodeSpec]:
     """The suite's episodes in order: every route under each traffic seed (route-major)."""
     routes = load_routes(town, suite.route_set)
-    return [EpisodeSpec(suite.name, town, r.index, seed) for r in routes for seed in TRAFFIC_SEEDS]
+    return [EpisodeSpec(suite.name, town, r.index, seed) for r in routes for seed in suite.traffic_seeds]

@@ -25,6 +25,95 @@ def _window_index(progress: float, size: int, k: int) -> int:
 
 
 @njit(cache=True)
+def desired_speed(
+    curv: np.ndarray,  # (L,) [1/m] one route row's curvature
+    progress: float,  # [points]
+    size: int,
+    horizon: int,
+    speed_limit: float,
+    max_lat: float,
+    comfort: float,
+) -> float:
+    """The speed limit, lowered so every curve of the window ahead can still be reached at no
+    more than ``max_lat`` lateral acceleration braking at ``comfort`` [m/s]."""
+    frac = progress - math.floor(progress)
+    v_des = speed_limit
+    for k in range(horizon):
+        j = _window_index(progress, size, k)
+        kap = max(curv[j], 1e-4)
+        d = max(k - frac, 0.0)
+        v_des = min(v_des, math.sqrt(max_lat / kap + 2.0 * comfort * d))
+    return max(v_des, 0.5)
+
+
+@njit(cache=True)
+def idm_accel(
+    v: float,
+    v_des: float,
+    gap: float,
+    obst_v: float,
+    accel: float,
+    comfort: float,
+    headway: float,
+    min_gap: float,
+    max_brake: float,
+) -> float:
+    """The Intelligent Driver Model's acceleration [m/s^2] towards an obstacle ``gap`` metres
+    ahead moving at ``obst_v`` (``gap >= BIG``: none); full braking inside 0.3 m."""
+    s_star = max(min_gap + v * headway + v * (v - obst_v) / (2.0 * math.sqrt(accel * comfort)), min_gap)
+    inter = (s_star / max(gap, 0.05)) ** 2 if gap < BIG else 0.0
+    a = accel * (1.0 - (v / v_des) ** 4 - inter)
+    if gap < 0.3:
+        a = -max_brake
+    return a
+
+
+@njit(cache=True)
+def plan_distances(
+    curv: np.ndarray,  # (L,) [1/m] the vehicle's route row curvature
+    progress: float,  # [points] its position on the row
+    size: int,
+    speed: float,  # [m/s]
+    gap: float,  # [m] to what binds its speed now (BIG: nothing)
+    obst_v: float,  # [m/s] that obstacle's speed, assumed constant
+    params: np.ndarray,  # see lbw.sim.expert._params
+    dt: float,  # [s] integration step
+    steps: np.ndarray,  # (K,) int: report the distance after these many steps
+) -> np.ndarray:
+    """The expert's own speed plan, rolled forward: ``(K,)`` distances [m] along the route it
+    drives after ``steps`` steps of ``dt``, if the obstacle that binds it now keeps its speed
+    (a stop line: stays put) and nothing else appears. Same desired speed and IDM as ``drive``."""
+    horizon = int(params[0])
+    speed_limit, max_lat, accel, comfort, headway, min_gap = (
+        params[1],
+        params[2],
+        params[3],
+        params[4],
+        params[5],
+        params[6],
+    )
+    max_accel, max_brake = params[16], params[17]
+    out = np.zeros(steps.shape[0])
+    v, s, t = speed, 0.0, 0.0
+    last = int(steps.max())
+    k = 0
+    for n in range(1, last + 1):
+        p = min(progress + s, size - 1.0)
+        v_des = desired_speed(curv, p, size, horizon, speed_limit, max_lat, comfort)
+        g = gap - s + obst_v * t if gap < BIG else BIG
+        a = idm_accel(v, v_des, g, obst_v, accel, comfort, headway, min_gap, max_brake)
+        a = min(max(a, -max_brake), max_accel)  # what the pedals can do
+        v1 = max(v + a * dt, 0.0)
+        s += 0.5 * (v + v1) * dt
+        v = v1
+        t += dt
+        while k < steps.shape[0] and steps[k] == n:
+            out[k] = s
+            k += 1
+    return out
+
+
+@njit(cache=True)
 def corridor_gaps(
     rows: np.ndarray,  # (n,) vehicle index of each driven row
     route_xy: np.ndarray,  # (N, L, 2) route table points
@@ -158,9 +247,10 @@ def drive(
     light_states: np.ndarray,  # (G,)
     busy: np.ndarray,  # (Z, N)
     params: np.ndarray,  # see lbw.sim.expert._params
-) -> tuple[np.ndarray, np.ndarray]:
-    """Controls ``(n, 3)`` = (steer, throttle, brake) for each driven row, and what binds each
-    row's speed (FREE, VEHICLE, PEDESTRIAN, LIGHT, YIELD, BOX, ROUTE_END)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Controls ``(n, 3)`` = (steer, throttle, brake) for each driven row, what binds each
+    row's speed (FREE, VEHICLE, PEDESTRIAN, LIGHT, YIELD, BOX, ROUTE_END) and the binding
+    ``(n, 2)``: gap [m] to it (``BIG`` when free) and its speed [m/s]."""
     (
         horizon_f,
         speed_limit,
@@ -186,18 +276,12 @@ def drive(
     n = rows.shape[0]
     out = np.zeros((n, 3))
     why = np.zeros(n, np.int64)
+    binding = np.zeros((n, 2))
     for i in range(n):
         r = rows[i]
         v = speed[r]
         frac = progress[r] - math.floor(progress[r])
-        # desired speed: limit, lowered ahead of curves
-        v_des = speed_limit
-        for k in range(horizon):
-            j = _window_index(progress[r], size[r], k)
-            kap = max(route_curv[r, j], 1e-4)
-            d = max(k - frac, 0.0)
-            v_des = min(v_des, math.sqrt(max_lat / kap + 2.0 * comfort * d))
-        v_des = max(v_des, 0.5)
+        v_des = desired_speed(route_curv[r], progress[r], size[r], horizon, speed_limit, max_lat, comfort)
         gap = gap_in[i]
         obst_v = speed[blocker[i]] if blocker[i] >= 0 else 0.0
         reason = FREE if gap >= BIG else (VEHICLE if blocker[i] >= 0 else PEDESTRIAN)
@@ -254,12 +338,9 @@ def drive(
             obst_v = 0.0
             reason = ROUTE_END
         why[i] = reason
-        # IDM
-        s_star = max(min_gap + v * headway + v * (v - obst_v) / (2.0 * math.sqrt(accel * comfort)), min_gap)
-        inter = (s_star / max(gap, 0.05)) ** 2 if gap < BIG else 0.0
-        a = accel * (1.0 - (v / v_des) ** 4 - inter)
-        if gap < 0.3:
-            a = -max_brake
+        binding[i, 0] = gap
+        binding[i, 1] = obst_v
+        a = idm_accel(v, v_des, gap, obst_v, accel, comfort, headway, min_gap, max_brake)
         # pure pursuit about the rear axle
         ld = look_min + look_time * v
         kk = min(int(math.floor(frac + ld)), horizon - 1)
@@ -278,7 +359,7 @@ def drive(
             out[i, 2] = min(max(-a / max_brake, 0.0), 1.0)
             if v < 0.05:
                 out[i, 2] = 1.0
-    return out, why
+    return out, why, binding
 
 
 @njit(cache=True)

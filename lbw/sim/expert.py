@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lbw.sim._expert_kernel import VEHICLE, corridor_gaps, drive, zone_busy
+from lbw.sim._expert_kernel import VEHICLE, corridor_gaps, drive, plan_distances, zone_busy
 from lbw.sim.routes_table import RouteTable
 from lbw.sim.vehicles import VehicleParams
 
@@ -96,6 +96,31 @@ def expert_controls(
     """Controls ``(len(rows), 3)`` = (steer, throttle, brake) for the vehicles ``rows``, what binds
     each one's speed (the ``_expert_kernel`` reason codes: free, vehicle, pedestrian, light,
     yield, box, route end) and the vehicle it follows (-1 if none)."""
+    d = expert_decisions(rows, inputs, routes, speed_limit, vp, cfg)
+    return d.controls, d.reason, d.leader
+
+
+@dataclass(frozen=True)
+class ExpertDecisions:
+    """What the expert decided for each of its rows."""
+
+    controls: np.ndarray  # (n, 3) steer, throttle, brake
+    reason: np.ndarray  # (n,) what binds the speed (_expert_kernel codes)
+    leader: np.ndarray  # (n,) the vehicle followed, -1 if none
+    gap: np.ndarray  # (n,) [m] to what binds the speed, BIG (1e18) when free
+    obstacle_speed: np.ndarray  # (n,) [m/s] of that obstacle (0 for stop lines and route ends)
+
+
+def expert_decisions(
+    rows: np.ndarray,
+    inputs: ExpertInputs,
+    routes: RouteTable,
+    speed_limit: float,
+    vp: VehicleParams,
+    cfg: ExpertConfig,
+) -> ExpertDecisions:
+    """:func:`expert_controls` with the binding gap and obstacle speed of every row (what the
+    expert's speed plan, :func:`planned_distances`, starts from)."""
     rows = np.ascontiguousarray(rows, dtype=np.int64)
     pose = inputs.pose
     nv = len(pose)
@@ -127,7 +152,7 @@ def expert_controls(
         cfg.yield_time,
     )
     lights = inputs.light_states.astype(np.int64) if inputs.light_states.size else np.zeros(1, np.int64)
-    controls, reason = drive(
+    controls, reason, binding = drive(
         rows,
         pose,
         inputs.speed,
@@ -144,4 +169,36 @@ def expert_controls(
         busy,
         _params(speed_limit, vp, cfg),
     )
-    return controls, reason, np.where(reason == VEHICLE, blocker, -1)
+    leader = np.where(reason == VEHICLE, blocker, -1)
+    return ExpertDecisions(controls, reason, leader, binding[:, 0].copy(), binding[:, 1].copy())
+
+
+def planned_distances(
+    routes: RouteTable,
+    row: int,
+    speed: float,
+    gap: float,
+    obstacle_speed: float,
+    times: np.ndarray,
+    speed_limit: float,
+    vp: VehicleParams,
+    cfg: ExpertConfig,
+    dt: float = 0.1,
+) -> np.ndarray:
+    """``(K,)`` distances [m] along route row ``row`` that the expert plans to cover by each of
+    ``times`` [s] from now (multiples of ``dt``), with what binds its speed now (``gap``,
+    ``obstacle_speed``) kept as it is: its IDM and curve speeds rolled forward."""
+    steps = np.rint(np.asarray(times, dtype=np.float64) / dt).astype(np.int64)
+    if steps.min() < 1 or np.any(np.diff(steps) < 0):
+        raise ValueError(f"times must be increasing multiples of {dt} s, got {times}")
+    return plan_distances(
+        routes.curvature[row],
+        float(routes.progress[row]),
+        int(routes.size[row]),
+        float(speed),
+        float(gap),
+        float(obstacle_speed),
+        _params(speed_limit, vp, cfg),
+        dt,
+        steps,
+    )

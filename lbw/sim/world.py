@@ -10,6 +10,7 @@ exact for queries on kinematic shapes (``use_spatial_hash`` missed them).
 from __future__ import annotations
 
 import enum
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -241,6 +242,7 @@ class World:
     def _build_space(self, vp: VehicleParams) -> None:
         space = pymunk.Space()  # default bounding-box tree (exact for kinematic shapes)
         self.space = space
+        self._touching: Counter[tuple[int, int, int, int]] = Counter()  # touching shape pairs per contact
         self._bodies: list[pymunk.Body] = []
         self._shape_owner: dict[pymunk.Shape, tuple[int, int]] = {}
         for i in range(self.n):
@@ -277,7 +279,7 @@ class World:
             shape.filter = pymunk.ShapeFilter(categories=0b100, mask=0b001)
             space.add(shape)
             self._shape_owner[shape] = (CT_STATIC, len(self.town.buildings) + g.id)
-        space.on_collision(CT_VEHICLE, None, begin=self._on_contact)
+        space.on_collision(CT_VEHICLE, None, begin=self._on_contact, separate=self._on_separate)
         # body order as the batch API iterates it
         buf = pmb.Buffer()
         pmb.get_space_bodies(space, pmb.BodyFields.BODY_ID, buf)
@@ -291,12 +293,23 @@ class World:
         self._batch_columns[[pos_at, pos_at + 1, ang_at]] = [0, 1, 2]  # record column -> x, y, yaw
         self._sync_space()
 
-    def _on_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+    def _contact_pair(self, arbiter: pymunk.Arbiter) -> tuple[int, int, int, int]:
+        """(vehicle, its index, other's type, other's index) of a touching pair of shapes."""
         a, b = arbiter.shapes
         ta, ia = self._shape_owner[a]
         tb, ib = self._shape_owner[b]
         if ta != CT_VEHICLE:
             (ta, ia), (tb, ib) = (tb, ib), (ta, ia)
+        return ta, ia, tb, ib
+
+    def _on_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        """A collision event per contact: when a vehicle starts touching something it touched
+        with none of its shapes (a building is several convex pieces) the step before."""
+        pair = self._contact_pair(arbiter)
+        self._touching[pair] += 1
+        if self._touching[pair] > 1:
+            return
+        _, ia, tb, ib = pair
         kind = {
             CT_VEHICLE: EventType.COLLISION_VEHICLE,
             CT_PEDESTRIAN: EventType.COLLISION_PEDESTRIAN,
@@ -305,6 +318,12 @@ class World:
         self._pending.append(Event(kind, ia, ib, self.step_count))
         if tb == CT_VEHICLE:
             self._pending.append(Event(kind, ib, ia, self.step_count))
+
+    def _on_separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        pair = self._contact_pair(arbiter)
+        self._touching[pair] -= 1
+        if self._touching[pair] <= 0:
+            del self._touching[pair]
 
     def _sync_space(self) -> None:
         np_ = self.peds.count
@@ -383,8 +402,10 @@ class World:
         corners = box_corners(self.pose[0], self.config.vehicle.length, self.config.vehicle.width)
         if (~grid.is_drivable(corners)).sum() >= 2 or not grid.is_drivable(self.pose[0, :2]):
             out.append(Event(EventType.OFF_ROAD, 0, step=self.step_count))
-        heading = grid.heading(self.pose[0, :2])
-        if np.isfinite(heading) and abs(float(wrap_angle(self.pose[0, 2] - heading))) > np.pi / 2:
+        # any part of the footprint on a lane that runs the other way (a corner over the centre line)
+        heading = grid.heading(np.vstack([self.pose[0, :2], corners]))
+        against = np.isfinite(heading) & (np.abs(wrap_angle(self.pose[0, 2] - heading)) > np.pi / 2)
+        if against.any():
             out.append(Event(EventType.OPPOSITE_LANE, 0, step=self.step_count))
         front = self._front(0)
         prev = self.ego_prev_front
