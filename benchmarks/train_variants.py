@@ -4,7 +4,7 @@
                                         [--seed 0] [--out FILE.json]
 
 For every budget it collects (or reuses) Town01, seed 0, dense traffic, and trains (or reuses)
-each variant with the default TrainConfig on it, validating on the standard Town02 collection
+each variant with the default TrainConfig on it, validating on the held-out Town01 collection
 (lbw.train.bc.VALIDATION). Equivalent to ``lbw collect`` + ``lbw train --json`` per row. Wall
 times of reused models are their original ones; clear runs/models to measure afresh.
 """

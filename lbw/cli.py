@@ -270,17 +270,26 @@ def train_cmd(
     speed_input: Annotated[
         bool, typer.Option("--speed-input/--no-speed-input", help="Tile the ego speed into the net (LBC)")
     ] = False,
+    speed_loss: Annotated[
+        float, typer.Option(help="Weight of a speed-prediction head's L1 (CILRS); needs --speed-input")
+    ] = 0.0,
+    speed_dropout: Annotated[
+        float,
+        typer.Option(help="Probability that a training sample's speed input reads 0; needs --speed-input"),
+    ] = 0.0,
     keep_stopped: Annotated[
         float | None, typer.Option(help="Fraction of standing-and-staying samples drawn per epoch")
     ] = None,
     val: Annotated[
-        str, typer.Option(help="Validation dataset; 'town02' collects the standard one; 'none'")
-    ] = "town02",
+        str,
+        typer.Option(help="Validation dataset; 'standard' collects the held-out Town01 one; 'none'"),
+    ] = "standard",
     device: Annotated[str, typer.Option(help="auto (CUDA if present) | cpu | cuda")] = "auto",
     as_json: JsonOpt = False,
 ) -> None:
     """Train a waypoint policy on a collection; the model lands in `runs/models/<hash>/` (reused
-    when it exists). val_l1 is measured on the ego samples of a held-out Town02 collection."""
+    when it exists). val_l1 is measured on the ego samples of a held-out Town01 collection (5
+    minutes, dense traffic, data seed 100: the training town, never the test towns)."""
     from lbw.data.collect import collect
     from lbw.data.store import DatasetError
     from lbw.train.bc import VALIDATION, TrainConfig, Variant, WatchedLoss, train
@@ -301,6 +310,8 @@ def train_cmd(
             watched_loss=loss_kind,
             sample_budget=samples or TrainConfig.sample_budget,
             speed_input=speed_input,
+            speed_loss=speed_loss,
+            speed_dropout=speed_dropout,
             keep_stopped=TrainConfig.keep_stopped if keep_stopped is None else keep_stopped,
         )
     except ValueError as exc:
@@ -312,7 +323,12 @@ def train_cmd(
     with _progress() as bar:
         val_set = None
         if val == "town02":
-            task = bar.add_task("validation set (Town02)", total=1000)
+            _fail(
+                "the validation drive is a held-out Town01 collection now "
+                "(no choice may read the test town): use --val standard"
+            )
+        if val == "standard":
+            task = bar.add_task("validation set (Town01, held out)", total=1000)
             path = collect(
                 VALIDATION, on_progress=lambda f, m: bar.update(task, completed=int(1000 * f))
             ).path
@@ -338,7 +354,13 @@ def train_cmd(
 
 @app.command("bench")
 def bench_cmd(
-    model: Annotated[str, typer.Option(help="A model folder or model.pt, or 'expert'")],
+    model: Annotated[
+        str,
+        typer.Option(
+            help="A model folder or model.pt, 'expert', or 'oracle' "
+            "(true-route waypoints through the controller)"
+        ),
+    ],
     suite: Annotated[str, typer.Option(help="nc-empty | nc-regular | nc-dense | ob | t3-...")],
     seed: Annotated[int, typer.Option(help="Seed of the agent's perception noise")] = 0,
     town: Annotated[str | None, typer.Option(help="Town (default: the suite's test town)")] = None,
@@ -350,8 +372,9 @@ def bench_cmd(
     ] = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Drive a suite's episodes with a trained model (or the expert) as the ego; finished
-    episodes are stored in `runs/bench/<hash>/` and never rerun."""
+    """Drive a suite's episodes with a trained model (or the expert, or the oracle: the waypoints
+    a perfect network would predict, through the same controller) as the ego; finished episodes
+    are stored in `runs/bench/<hash>/` and never rerun."""
     from lbw.bench.runner import BenchConfig, BenchError, bench
     from lbw.model.checkpoint import CheckpointError
 

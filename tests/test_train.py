@@ -131,7 +131,42 @@ def test_lav_loss_is_the_best_head_for_watched_vehicles() -> None:
     assert torch.allclose(lav, torch.tensor([1.0, 0.0]))  # the ego sample keeps its command
 
 
+def test_speed_head_learns_the_speed_and_dropout_hides_it(data) -> None:
+    """With ``speed_loss`` the network grows a head that reads the current speed off the BEV
+    features, and training brings its error down; with ``speed_dropout`` the model is another one
+    (the speed input is hidden from some samples)."""
+    cfg = replace(FAST, variant=Variant.EGO, speed_input=True, speed_loss=1.0, epochs=4)
+    result = train(cfg, data)
+    model = load_checkpoint(result.checkpoint).model
+    assert model.config.speed_input and model.config.speed_head
+    view = BevDataset(data, Source.EGO, augment=None, bev=dataset_bev(data))
+    batch = next(iter(view.loader(256, shuffle=False)))
+    speed = batch["speed"]
+    with torch.no_grad():
+        err = (model.predicted_speed(model.encode(batch["bev"], batch["visibility"])) - speed).abs().mean()
+    assert float(err) < float((speed - speed.mean()).abs().mean())  # better than the mean speed
+    plain = train(replace(FAST, variant=Variant.EGO), data)
+    assert not load_checkpoint(plain.checkpoint).model.config.speed_head
+    dropped = train(replace(cfg, speed_loss=0.0, speed_dropout=0.5), data)
+    assert dropped.path != result.path and not load_checkpoint(dropped.checkpoint).model.config.speed_head
+    with pytest.raises(ValueError, match="no speed head"):
+        load_checkpoint(dropped.checkpoint).model.predicted_speed(torch.zeros(1, 96, 6, 6))
+
+
+def test_validation_is_held_out_town01() -> None:
+    """No design choice may read the test towns: the validation drive is the training town under
+    a data seed no training collection of the pipeline uses."""
+    from lbw.pipeline import DATA_SEED
+    from lbw.train.bc import VALIDATION
+
+    assert VALIDATION.drive.town == "Town01" and VALIDATION.drive.seed != DATA_SEED
+
+
 def test_config_errors() -> None:
+    with pytest.raises(ValueError, match="speed input"):
+        TrainConfig(speed_loss=0.1)
+    with pytest.raises(ValueError, match="speed_dropout"):
+        TrainConfig(speed_input=True, speed_dropout=1.0)
     with pytest.raises(ValueError, match="beta"):
         TrainConfig(refurbish=1.5)
     with pytest.raises(ValueError, match="ego variant"):

@@ -7,6 +7,11 @@ waypoints ``(B, 4, K, 2)`` in metres, viewer frame (x forward, y left). Only the
 is used (:func:`select_command`). The widths were chosen by measurement on a 2-core CPU
 (docs/policy.md): almost all compute sits at low resolution.
 
+With ``speed_head`` the network also predicts the current speed from the BEV features alone
+(before the speed is tiled in): CILRS's auxiliary task (Codevilla et al. 2019), which makes the
+features carry the scene's cues for moving or standing so the waypoints need not read them off
+the speed input (the inertia problem, docs/policy.md).
+
 The visibility map joins in one of three ways (:class:`Fusion`): ``none`` ignores it, ``early``
 stacks it onto the BEV as an eighth input channel, ``late`` runs it through its own (narrower)
 backbone and concatenates those features with the BEV's before the heads.
@@ -43,6 +48,7 @@ class ModelConfig:
     widths: tuple[int, int, int, int] = (16, 24, 48, 96)  # channels at strides 2, 4, 8, 16
     visibility_widths: tuple[int, int, int, int] = (8, 12, 24, 48)  # late fusion's own backbone
     speed_input: bool = False  # tile the current speed after the backbone, as LBC (docs/policy.md)
+    speed_head: bool = False  # also predict the current speed from the BEV features (CILRS)
     bev_size: int = 96  # [cells] H = W of the input
     bev_resolution: float = 0.4  # [m / cell]
     bev_behind: float = 8.0  # [m] the viewer stands this far above the bottom row
@@ -140,6 +146,14 @@ class WaypointNet(nn.Module):
             _up(b, a),  # stride 4: the heat-map grid
         )
         self.heads = nn.Conv2d(a, NUM_COMMANDS * cfg.waypoints, 1)
+        if cfg.speed_head:
+            self.speed_head = nn.Sequential(
+                nn.AdaptiveAvgPool2d(1),
+                nn.Flatten(),
+                nn.Linear(features, c),
+                nn.ReLU(inplace=True),
+                nn.Linear(c, 1),
+            )
         # heat-map cell (column, row) -> viewer-frame metres: cell i spans BEV cells [4i, 4i + 4)
         scale = cfg.heatmap_stride
         viewer_col, viewer_row = cfg.bev_size / 2.0, cfg.bev_size - cfg.bev_behind / cfg.bev_resolution
@@ -153,11 +167,27 @@ class WaypointNet(nn.Module):
     def forward(self, bev: torch.Tensor, visibility: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
         """``bev`` (B, 7, H, W), ``visibility`` (B, 1, H, W), ``speed`` (B,) [m/s] -> waypoints
         (B, 4, K, 2) [m] for every command."""
+        return self.decode(self.encode(bev, visibility), speed)
+
+    def encode(self, bev: torch.Tensor, visibility: torch.Tensor) -> torch.Tensor:
+        """The scene's features ``(B, F, H/16, W/16)`` (the BEV's, and the visibility map's with
+        late fusion)."""
         cfg = self.config
         x = torch.cat([bev, visibility], 1) if cfg.fusion == Fusion.EARLY else bev
         f = self.bev_backbone(x)  # (B, widths[3], H/16, W/16)
         if cfg.fusion == Fusion.LATE:
             f = torch.cat([f, self.visibility_backbone(visibility)], 1)
+        return f
+
+    def predicted_speed(self, features: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` [m/s] the current speed as the speed head reads it off ``features``."""
+        if not self.config.speed_head:
+            raise ValueError("this network has no speed head (ModelConfig.speed_head)")
+        return self.speed_head(features)[:, 0] * SPEED_SCALE
+
+    def decode(self, f: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """Features ``(B, F, h, w)`` and ``speed`` (B,) [m/s] -> waypoints (B, 4, K, 2) [m]."""
+        cfg = self.config
         if cfg.speed_input:
             s = (speed / SPEED_SCALE).to(f.dtype)[:, None, None, None].expand(-1, 1, *f.shape[2:])
             f = torch.cat([f, s], 1)

@@ -45,8 +45,10 @@ from lbw.sim.world import Traffic
 
 Progress = Callable[[float, str], None]
 MODEL_VERSION = 1  # bump when training code changes what a config produces
-# the held-out validation collection: ego samples of 5 minutes of Town02 in regular traffic
-VALIDATION = CollectConfig(drive=DriveConfig(town="Town02", minutes=5.0, seed=100, traffic=Traffic.REGULAR))
+# the held-out validation collection: ego samples of 5 minutes of the training town (Town01) in
+# dense traffic, as the training data, under another data seed (PROTOCOL.md: no design choice may
+# read the test towns; the validation drive was on Town02 before)
+VALIDATION = CollectConfig(drive=DriveConfig(town="Town01", minutes=5.0, seed=100, traffic=Traffic.DENSE))
 
 
 class Variant(enum.StrEnum):
@@ -82,6 +84,10 @@ class TrainConfig:
     wp_noise: float = 0.0  # [m] Gaussian noise on the LbW labels
     watched_loss: WatchedLoss = WatchedLoss.INFERRED
     speed_input: bool = False  # ModelConfig.speed_input
+    # [m of waypoint L1 per m/s] weight of the speed head's L1 (CILRS's auxiliary task); > 0 adds the head
+    speed_loss: float = field(default=0.0, metadata=OMIT_DEFAULT)
+    # probability that a training sample's speed input reads 0 (the network must also drive from the BEV)
+    speed_dropout: float = field(default=0.0, metadata=OMIT_DEFAULT)
     keep_stopped: float = 0.2  # fraction of standing-and-staying samples drawn per epoch
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     # fine-tuning: the key of the model (runs/models/<key>) whose weights training starts from
@@ -100,9 +106,17 @@ class TrainConfig:
             raise ValueError(f"keep_stopped must be in (0, 1], got {self.keep_stopped}")
         if self.epochs is not None and self.epochs < 1:
             raise ValueError(f"epochs must be >= 1, got {self.epochs}")
+        if not (math.isfinite(self.speed_loss) and self.speed_loss >= 0):
+            raise ValueError(f"speed_loss must be >= 0, got {self.speed_loss}")
+        if not 0.0 <= self.speed_dropout < 1.0:
+            raise ValueError(f"speed_dropout must be in [0, 1), got {self.speed_dropout}")
+        if (self.speed_loss > 0 or self.speed_dropout > 0) and not self.speed_input:
+            raise ValueError("speed_loss and speed_dropout act on the speed input: set speed_input too")
 
     def model_config(self, bev: BevConfig) -> ModelConfig:
-        return ModelConfig.for_bev(bev, fusion=self.variant.fusion, speed_input=self.speed_input)
+        return ModelConfig.for_bev(
+            bev, fusion=self.variant.fusion, speed_input=self.speed_input, speed_head=self.speed_loss > 0
+        )
 
     def ego_stage(self) -> TrainConfig:
         """Step 1 of refurbishment: the ego-only model on the same data and seed."""
@@ -345,9 +359,10 @@ def _fit(
         model.train()
         te = time.perf_counter()
         losses = []
+        dropout = torch.Generator().manual_seed(cfg.seed * 1000 + epoch + 7)
         for batch in dataset.loader(cfg.batch_size, shuffle=True, seed=cfg.seed * 1000 + epoch):
             b = _to(batch, dev)
-            loss = waypoint_losses(model(b["bev"], b["visibility"], b["speed"]), b, cfg.watched_loss).mean()
+            loss = _batch_loss(model, b, cfg, dropout)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -372,6 +387,23 @@ def _fit(
         "history": history,
         "loss_curve": curve,
     }
+
+
+def _batch_loss(
+    model: WaypointNet, b: dict[str, torch.Tensor], cfg: TrainConfig, dropout: torch.Generator
+) -> torch.Tensor:
+    """The mean waypoint L1 [m] of a batch, plus the speed head's L1 [m/s] x ``speed_loss``; with
+    ``speed_dropout`` some samples' speed input reads 0."""
+    speed = b["speed"]
+    speed_in = speed
+    if cfg.speed_dropout > 0:
+        keep = torch.rand(len(speed), generator=dropout) >= cfg.speed_dropout
+        speed_in = speed * keep.to(speed.device, speed.dtype)
+    features = model.encode(b["bev"], b["visibility"])
+    loss = waypoint_losses(model.decode(features, speed_in), b, cfg.watched_loss).mean()
+    if cfg.speed_loss > 0:
+        loss = loss + cfg.speed_loss * (model.predicted_speed(features) - speed).abs().mean()
+    return loss
 
 
 def _write_model(path: Path, model: WaypointNet, bev: BevConfig, meta: dict[str, Any]) -> None:
