@@ -14,8 +14,9 @@ from lbw.train.bc import TrainConfig
 def test_keys_of_existing_configs_do_not_move() -> None:
     """Every stored dataset and model is found by these keys: a change here orphans runs/ (bump
     the format's VERSION instead when a config's meaning changes)."""
-    assert CollectConfig().key() == "734d6eaad7254e48"
-    assert CollectConfig(drive=DriveConfig(minutes=60.0)).key() == "f6bf83de73491e93"  # docs/policy.md
+    # dataset v3 (samples carry their label's cause) moved these on purpose
+    assert CollectConfig().key() == "d1f05953efb5681e"
+    assert CollectConfig(drive=DriveConfig(minutes=60.0)).key() == "fd3608472d717773"
     assert config_hash(TrainConfig()) == "84b7e0dc1d961ec4"
 
 

@@ -1,4 +1,5 @@
-"""Collection, the dataset store's errors, and the torch dataset (shapes, augmentation, noise)."""
+"""Collection, the dataset store's errors, and the torch dataset (shapes, augmentation, noise).
+The hidden-cause definitions themselves are tested on constructed scenes in test_hidden_cause.py."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import torch
 import lbw
 from lbw.data.collect import CollectConfig, collect
 from lbw.data.drive import DriveConfig
+from lbw.data.hidden import Cause, hidden_cause_rows
 from lbw.data.samples import EGO, LBW
 from lbw.data.store import DATA_FILE, META_FILE, DatasetError, read_dataset
 from lbw.data.torch_dataset import AugmentConfig, BevDataset
@@ -44,6 +46,10 @@ def test_collect_stores_samples_meta_and_is_reused(collected, monkeypatch) -> No
     assert again.reused and again.meta == meta
     summary = again.summary()
     assert set(summary) >= {"dataset", "ego_samples", "lbw_samples", "lbw_per_ego", "wall_s", "bytes"}
+    assert set(summary) >= {"lbw_brakes", "lbw_hidden_cause", "lbw_hidden_of_braking", "lbw_ahead_perceived"}
+    causes = meta["causes"]
+    assert 0 <= causes["lbw_hidden_cause"] <= causes["lbw_brakes"] <= 1
+    assert causes["config"]["decel"] == 2.5  # the definitions' constants are stored with the data
 
 
 def test_samples_are_consistent(collected) -> None:
@@ -60,6 +66,15 @@ def test_samples_are_consistent(collected) -> None:
     assert (data.log.det_track[own] == s.track[lbw][s.exclude[lbw] >= 0]).all()
     err = np.linalg.norm(s.waypoints[lbw] - s.true_waypoints[lbw], axis=-1).mean()
     assert err < 0.5
+    # why labels brake (lbw.data.hidden): stored per sample, consistent, and what the masks give
+    assert (
+        s.ahead_perceived.dtype == np.float16 and ((s.ahead_perceived >= 0) & (s.ahead_perceived <= 1)).all()
+    )
+    assert (s.hidden_cause == (s.brakes & (s.cause == Cause.NONE))).all()
+    assert s.brakes[lbw].any()
+    rows = hidden_cause_rows(data)
+    assert (rows.rows == lbw).all() and (rows.hidden_cause == (s.hidden_cause & lbw)).all()
+    assert (rows.braking == rows.hidden_cause | rows.perceived_cause).all()
 
 
 def _copy(src: Path, dst: Path) -> Path:
@@ -75,6 +90,10 @@ def test_reader_refuses_unknown_versions_and_truncated_files(collected, tmp_path
     meta["version"] = 99
     (bad / META_FILE).write_text(json.dumps(meta))
     with pytest.raises(DatasetError, match="version 99 is not supported"):
+        read_dataset(bad)
+    meta["version"] = 2  # before the samples said why their labels brake
+    (bad / META_FILE).write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match="version 2 is not supported"):
         read_dataset(bad)
     cut = _copy(collected.path, tmp_path / "truncated")
     data = (cut / DATA_FILE).read_bytes()

@@ -17,6 +17,7 @@ import numpy as np
 from lbw.artifacts import code_version, config_dict, config_hash, runs_dir
 from lbw.bev.render import BevConfig, BevRenderer
 from lbw.data.drive import DriveConfig, drive
+from lbw.data.hidden import cause_metrics
 from lbw.data.samples import (
     EGO,
     LBW,
@@ -58,6 +59,12 @@ class CollectResult:
             "command_accuracy": m["estimation"]["command_accuracy"],
             "speed_mae": m["estimation"]["speed_mae"],
             "waypoint_ade": m["estimation"]["waypoint_ade"],
+            # watched samples whose label brakes, and those with no perceived cause (lbw.data.hidden)
+            "lbw_brakes": m["causes"]["lbw_brakes"],
+            "lbw_hidden_cause": m["causes"]["lbw_hidden_cause"],
+            "lbw_hidden_of_braking": m["causes"]["lbw_hidden_of_braking"],
+            "lbw_hidden_true_cause": m["causes"]["lbw_hidden_true_cause"],
+            "lbw_ahead_perceived": m["causes"]["lbw_ahead_perceived"],
             "wall_s": m["wall_s"]["total"],
             "bytes": m["data_bytes"],
             "reused": self.reused,
@@ -103,6 +110,10 @@ def collect(config: CollectConfig, *, on_progress: Progress | None = None) -> Co
         },
         "dropped": dict(sorted(drops.items())),
         "estimation": {k: (round(v, 5) if isinstance(v, float) else v) for k, v in estimation.items()},
+        "causes": {
+            **cause_metrics(samples, config.samples.causes),
+            "config": config_dict(config.samples.causes),  # the definitions' constants
+        },
         "wall_s": {
             "drive": round(t1 - t0, 2),
             "extract": round(t2 - t1, 2),

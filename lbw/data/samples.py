@@ -11,24 +11,30 @@ the reason counted.
 The BEV itself is not stored: a sample names its frame, viewer pose, which detection is the
 viewer itself (not drawn), and LbW samples draw the ego's box (the watched car sees the ego).
 :class:`PerceivedScenes` turns that into a :class:`lbw.bev.render.Scene`.
+
+Every sample also says whether its label brakes and whether the ego perceived why
+(:mod:`lbw.data.hidden`: the region ahead of the viewer, its perceived fraction, the perceived and
+the true cause).
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from lbw.bev.render import BevRenderer, Scene
 from lbw.data.commands import JunctionMap, infer_command
 from lbw.data.drive import DriveLog, DriveTruth
+from lbw.data.hidden import CauseConfig, CauseMap, future_path, label_causes
 from lbw.data.tracks import TrackHistory, track_histories
 from lbw.geometry import box_corners, world_to_local, wrap_angle
 from lbw.perception.lidar import HitKind
 from lbw.sim.pedestrians import PedestrianConfig
 from lbw.sim.town import Town
 from lbw.sim.vehicles import VehicleParams
+from lbw.sim.world import DT
 
 EGO, LBW = 0, 1
 
@@ -41,6 +47,7 @@ class SampleConfig:
     max_gap: int = 5  # [frames] longest unobserved stretch allowed in a watched stretch
     smoothing_window: int = 5  # [frames] half-width of the track smoother
     command_horizon: int = 300  # [frames] of a track's past and future the command inference reads
+    causes: CauseConfig = CauseConfig()  # what explains a braking label (dataset v3)
 
     @property
     def horizon(self) -> int:
@@ -65,6 +72,12 @@ class Samples:
     true_command: np.ndarray  # (S,) int8
     true_waypoints: np.ndarray  # (S, K, 2) float32, in the vehicle's true frame
     truth_valid: np.ndarray  # (S,) bool: the true vehicle was not respawned within the horizon
+    # why the label brakes (lbw.data.hidden); perceived = what the ego perceived at ``frame``
+    brakes: np.ndarray  # (S,) bool: the label slows down or stands
+    ahead_perceived: np.ndarray  # (S,) float16 fraction of the region ahead the ego perceived
+    cause: np.ndarray  # (S,) int8 hidden.Cause: the nearest perceived cause in the region ahead
+    hidden_cause: np.ndarray  # (S,) bool: brakes, and no perceived cause
+    true_cause: np.ndarray  # (S,) int8 hidden.Cause in the true region ahead (simulator truth)
 
     def __len__(self) -> int:
         return len(self.frame)
@@ -110,14 +123,50 @@ class PerceivedScenes:
         )
 
 
-def ego_samples(log: DriveLog, cfg: SampleConfig) -> Samples:
+def _unmarked(n: int) -> dict[str, np.ndarray]:
+    """The cause fields of ``n`` samples before :func:`mark_causes` fills them."""
+    return {
+        "brakes": np.zeros(n, bool),
+        "ahead_perceived": np.full(n, np.nan, np.float16),
+        "cause": np.zeros(n, np.int8),
+        "hidden_cause": np.zeros(n, bool),
+        "true_cause": np.zeros(n, np.int8),
+    }
+
+
+def mark_causes(
+    samples: Samples,
+    future: np.ndarray,
+    true_future: np.ndarray,
+    log: DriveLog,
+    truth: DriveTruth,
+    town: Town,
+    cfg: SampleConfig,
+) -> Samples:
+    """``samples`` with their cause fields (:func:`lbw.data.hidden.label_causes`); ``future``
+    and ``true_future`` ``(S, V, 2)``: where each viewer drives next, tracked and true."""
+    causes = label_causes(
+        samples,
+        future,
+        true_future,
+        log,
+        truth,
+        CauseMap.of(town, cfg.causes),
+        dt=cfg.waypoint_step * DT,
+        half_length=VehicleParams().length / 2,
+        cfg=cfg.causes,
+    )
+    return replace(samples, **{f.name: getattr(causes, f.name) for f in fields(causes)})
+
+
+def ego_samples(log: DriveLog, truth: DriveTruth, town: Town, cfg: SampleConfig) -> Samples:
     h, k = cfg.horizon, np.arange(1, cfg.waypoints + 1) * cfg.waypoint_step
     t = np.arange(log.frames - h)
     t = t[log.segment[t + h] == log.segment[t]]
     fut = log.ego_pose[t[:, None] + k[None, :], :2]  # (S, K, 2)
     wp = world_to_local(fut, log.ego_pose[t]).astype(np.float32)
     n = len(t)
-    return Samples(
+    samples = Samples(
         t.astype(np.int32),
         np.full(n, EGO, np.int8),
         log.ego_pose[t],
@@ -132,7 +181,11 @@ def ego_samples(log: DriveLog, cfg: SampleConfig) -> Samples:
         log.ego_command[t],
         wp,
         np.ones(n, bool),
+        **_unmarked(n),
     )
+    restart = np.r_[False, np.diff(log.segment) != 0]  # the ego was moved: its path breaks
+    path = future_path(log.ego_pose[:, :2], restart, 0, t, cfg.causes)
+    return mark_causes(samples, path, path, log, truth, town, cfg)
 
 
 def _track_samples(
@@ -142,7 +195,8 @@ def _track_samples(
     junctions: JunctionMap,
     cfg: SampleConfig,
     drops: Counter,
-) -> Samples | None:
+) -> tuple[Samples, np.ndarray, np.ndarray] | None:
+    """The samples of one track, and where the watched car drives next (tracked, true)."""
     h = cfg.horizon
     first, last = int(track.frames[0]), int(track.frames[-1])
     span = np.arange(first, last + 1)  # every frame of the track: the candidates
@@ -185,7 +239,13 @@ def _track_samples(
     window = frames[:, None] + np.arange(1, h + 1)[None, :]
     valid = ~truth.jumped[window, v].any(axis=1)
     n = len(frames)
-    return Samples(
+    # the track's path past the label: smoothed positions, broken where it went unobserved long
+    gap = np.zeros(len(span), bool)
+    for k in np.flatnonzero(np.diff(track.frames) > cfg.max_gap + 1):
+        gap[track.frames[k] + 1 - first : track.frames[k + 1] - first] = True
+    path = future_path(xy, gap, first, frames, cfg.causes)
+    true_path = future_path(truth.pose[:, v, :2], truth.jumped[:, v], 0, frames, cfg.causes)
+    samples = Samples(
         frames.astype(np.int32),
         np.full(n, LBW, np.int8),
         pose,
@@ -200,7 +260,9 @@ def _track_samples(
         truth.command[frames, v],
         true_wp,
         valid,
+        **_unmarked(n),
     )
+    return samples, path, true_path
 
 
 def extract_samples(
@@ -208,7 +270,7 @@ def extract_samples(
 ) -> tuple[Samples, Counter]:
     """The ego samples of a drive followed by its LbW samples, and the dropped LbW candidates by
     reason."""
-    ego = ego_samples(log, cfg)
+    ego = ego_samples(log, truth, town, cfg)
     watched, drops = lbw_samples(log, truth, town, cfg)
     return Samples.concat([ego] + ([watched] if watched is not None else [])), drops
 
@@ -224,10 +286,14 @@ def lbw_samples(
         if len(track.frames) < cfg.min_track_hits:
             drops["short_track"] += int(track.frames[-1] - track.frames[0] + 1)
             continue
-        s = _track_samples(track, log, truth, junctions, cfg, drops)
-        if s is not None:
-            parts.append(s)
-    return (Samples.concat(parts) if parts else None), drops
+        part = _track_samples(track, log, truth, junctions, cfg, drops)
+        if part is not None:
+            parts.append(part)
+    if not parts:
+        return None, drops
+    samples = Samples.concat([p[0] for p in parts])
+    path, true_path = (np.concatenate([p[k] for p in parts]) for k in (1, 2))
+    return mark_causes(samples, path, true_path, log, truth, town, cfg), drops
 
 
 def estimation_metrics(samples: Samples) -> dict[str, float]:

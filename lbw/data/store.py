@@ -1,6 +1,6 @@
 """The dataset store: one folder per collection, ``meta.json`` plus ``data.npz`` of named arrays.
 
-Format ``lbw-dataset`` version 1. The arrays are the drive's perception records (``log_*``, see
+Format ``lbw-dataset`` version 3. The arrays are the drive's perception records (``log_*``, see
 :class:`lbw.data.drive.DriveLog`) and the samples (``sample_*``, see
 :class:`lbw.data.samples.Samples`); BEVs are re-rendered from them on demand (docs/data.md says
 why: 40x smaller than bit-packed tensors and fast enough to render while training). A folder is
@@ -25,7 +25,10 @@ from lbw.data.drive import DriveLog
 from lbw.data.samples import Samples
 
 FORMAT = "lbw-dataset"
-VERSION = 2  # 2: collection drives relocate the ego (DriveConfig.relocate_every)
+# 2: collection drives relocate the ego (DriveConfig.relocate_every); 3: samples say whether
+# their label brakes and whether the ego perceived why (lbw.data.hidden: sample_brakes,
+# sample_ahead_perceived, sample_cause, sample_hidden_cause, sample_true_cause)
+VERSION = 3
 DATA_FILE = "data.npz"
 META_FILE = "meta.json"
 
