@@ -16,7 +16,7 @@ from typing import Any
 
 from pydantic import TypeAdapter
 from sqlalchemy import inspect as sa_inspect
-from sqlmodel import Session, col, func, select
+from sqlmodel import Session, col, func, or_, select
 
 from backend import queue
 from backend.db import get_row
@@ -25,6 +25,8 @@ from backend.models import (
     Ablation,
     BenchResult,
     BenchResultPublic,
+    CellRef,
+    ComparisonPublic,
     Dataset,
     Episode,
     Job,
@@ -38,8 +40,8 @@ from backend.models import (
     row_id,
     utcnow,
 )
-from lbw import pipeline
-from lbw.tables import success_cell
+from lbw import pipeline, tables
+from lbw.stats import Outcomes, paired_difference
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +56,8 @@ EPISODE_FIELDS = (
     "collisions",
     "red_lights",
     "recording",
+    "collision_events",
+    "turn_deviation",
 )
 RESULT_FIELDS = (
     "success_rate",
@@ -336,44 +340,79 @@ class ResultFilter:
     wp_noise: float | None = None
     table: str | None = None
     ablation: int | None = None
+    exclude_seeds: tuple[int, ...] = ()
+    """Leave out these training seeds (the reference rows, which have none, stay)."""
+
+
+def _where(session: Session, f: ResultFilter) -> list[Any]:
+    where: list[Any] = []
+    for name in ("variant", "budget", "seed", "suite", "refurbish", "wp_noise", "table"):
+        value = getattr(f, name)
+        if value is not None:
+            where.append(getattr(BenchResult, name) == value)
+    if f.no_refurbish:
+        where.append(col(BenchResult.refurbish).is_(None))
+    if f.exclude_seeds:
+        seed = col(BenchResult.seed)
+        where.append(or_(seed.is_(None), seed.not_in(f.exclude_seeds)))
+    if f.ablation is not None:
+        get_ablation(session, f.ablation)
+        keys = select(Job.key).where(Job.ablation_id == f.ablation, col(Job.key).is_not(None))
+        where.append(col(BenchResult.key).in_(keys))
+    return where
 
 
 def results_table(session: Session, f: ResultFilter) -> ResultsPublic:
     """Bench results grouped into cells (table, variant, budget, suite, refurbish, wp_noise), each
-    with the mean and std of the success % over its runs (training seeds) and the runs."""
-    query = select(*sa_inspect(BenchResult).columns)
-    for name in ("variant", "budget", "seed", "suite", "refurbish", "wp_noise", "table"):
-        value = getattr(f, name)
-        if value is not None:
-            query = query.where(getattr(BenchResult, name) == value)
-    if f.no_refurbish:
-        query = query.where(col(BenchResult.refurbish).is_(None))
-    if f.ablation is not None:
-        get_ablation(session, f.ablation)
-        keys = select(Job.key).where(Job.ablation_id == f.ablation, col(Job.key).is_not(None))
-        query = query.where(col(BenchResult.key).in_(keys))
-    groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
-    cell_axes = ("table", "variant", "budget", "suite", "refurbish", "wp_noise")
-    for row in session.execute(query.order_by(col(BenchResult.id))).mappings():
-        groups[tuple(row[a] for a in cell_axes)].append(dict(row))
-    cells = [_cell(k, rows) for k, rows in groups.items()]
-    return ResultsPublic(cells=cells, count=len(cells))
+    with its runs, and the paired comparisons between cells, computed by ``lbw.tables`` as the
+    CLI's tables are. Within a cell the runs of one training seed are one sample set whose
+    episodes are merged by id, so no episode counts twice; ``n`` counts seeds."""
+    where = _where(session, f)
+    query = select(*sa_inspect(BenchResult).columns).where(*where).order_by(col(BenchResult.id))
+    ids = select(BenchResult.id).where(*where)
+    outcomes: dict[int, list[tuple[str, bool]]] = defaultdict(list)
+    episodes = select(Episode.result_id, Episode.episode, Episode.outcome).where(
+        col(Episode.result_id).in_(ids)
+    )
+    for result_id, episode, outcome in session.execute(episodes.order_by(col(Episode.id))):
+        outcomes[result_id].append((episode, outcome == "success"))
+    groups: dict[tables.CellKey, list[dict[str, Any]]] = defaultdict(list)
+    for row in session.execute(query).mappings():
+        run = dict(row)
+        groups[tables.cell_key(run)].append(run)
+    cells, samples = [], {}
+    for key, rows in groups.items():
+        cell, samples[key] = _cell(key, rows, outcomes)
+        cells.append(cell)
+    comparisons = [
+        ComparisonPublic(**tables.comparison(a, b, diff), a_cell=_ref(a), b_cell=_ref(b))
+        for a, b in tables.comparison_pairs(samples)
+        if (diff := _paired(samples[a], samples[b])) is not None
+    ]
+    return ResultsPublic(cells=cells, count=len(cells), comparisons=comparisons)
 
 
-def _cell(key: tuple, rows: list[dict[str, Any]]) -> ResultCell:
-    """Success % over the runs, computed by ``lbw.tables.success_cell`` as the CLI's tables are."""
-    table, variant, budget, suite, refurbish, wp_noise = key
-    rates = [r["success_rate"] for r in rows if r["success_rate"] is not None]
-    cell: dict[str, Any] = success_cell(rates) if rates else {"mean": None, "std": None, "n": 0}
-    return ResultCell(
-        table=table,
-        variant=variant,
-        budget=budget,
-        suite=suite,
-        refurbish=refurbish,
-        wp_noise=wp_noise,
-        mean=cell["mean"],
-        std=cell["std"],
-        n=cell["n"],
+def _paired(a: Outcomes | None, b: Outcomes | None) -> dict[str, Any] | None:
+    return paired_difference(a, b) if a is not None and b is not None else None
+
+
+def _ref(key: tables.CellKey) -> CellRef:
+    return CellRef(**key._asdict())
+
+
+def _cell(
+    key: tables.CellKey, rows: list[dict[str, Any]], outcomes: dict[int, list[tuple[str, bool]]]
+) -> tuple[ResultCell, Outcomes | None]:
+    """A cell from its runs (in recording order) and their episodes' outcomes by result id."""
+    by_seed: dict[int | None, list[tuple[list[tuple[str, bool]] | None, float | None, int]]] = {}
+    for r in rows:
+        run = (outcomes.get(r["id"]), r["success_rate"], r["episodes"])
+        by_seed.setdefault(r["seed"], []).append(run)
+    summary, samples = tables.summarize(tables.sample_set(runs) for runs in by_seed.values())
+    cell = ResultCell(
+        **key._asdict(),
+        **summary,
+        episodes=0 if samples is None else len(samples.episodes),
         runs=_RUNS_PUBLIC.validate_python(rows),
     )
+    return cell, samples

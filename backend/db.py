@@ -8,19 +8,23 @@ that a writing session can ``BEGIN IMMEDIATE``: it takes the write lock up front
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
 
-from sqlalchemy import Engine, event, text
+from sqlalchemy import Connection, Engine, event, text
+from sqlalchemy import inspect as sa_inspect
 from sqlalchemy.engine import make_url
 from sqlalchemy.pool import NullPool, StaticPool
+from sqlalchemy.schema import CreateColumn
 from sqlmodel import Session, SQLModel, create_engine
 
 from backend.errors import NotFound
 
 T = TypeVar("T", bound=SQLModel)
+log = logging.getLogger(__name__)
 
 BUSY_TIMEOUT_MS = 30_000
 """How long a statement waits for another writer's lock [ms]."""
@@ -85,21 +89,51 @@ _CHANGE_COUNTERS = [
 
 
 def init_db(engine: Engine) -> None:
-    """Create the tables that are missing (the schema is small and additive) and, on SQLite, the
-    change counters the read cache asks whether an answer is still current (triggers bump them in
-    the writing transaction, so no writer can forget to). On SQLite it is one ``BEGIN IMMEDIATE``
-    transaction: the API and workers that start at once against a new file (docker-compose) would
-    otherwise race between "is the table there?" and "create it" (seen: "table job already
-    exists", "database is locked")."""
+    """Create the tables that are missing, add the columns that an existing table lacks (the schema
+    is small and additive: a file made by an older version keeps working, see ``add_columns``) and,
+    on SQLite, the change counters the read cache asks whether an answer is still current (triggers
+    bump them in the writing transaction, so no writer can forget to). On SQLite it is one ``BEGIN
+    IMMEDIATE`` transaction: the API and workers that start at once against a new file
+    (docker-compose) would otherwise race between "is the table there?" and "create it" (seen:
+    "table job already exists", "database is locked")."""
     from backend import models  # noqa: F401  (registers the tables)
 
     if engine.dialect.name != "sqlite":
-        SQLModel.metadata.create_all(engine)
+        with engine.begin() as conn:
+            SQLModel.metadata.create_all(conn)
+            add_columns(conn)
         return
     with engine.execution_options(sqlite_immediate=True).begin() as conn:
         SQLModel.metadata.create_all(conn)
+        add_columns(conn)
         for statement in _CHANGE_COUNTERS:
             conn.execute(text(statement))
+
+
+def add_columns(conn: Connection) -> list[str]:
+    """``ALTER TABLE ... ADD COLUMN`` for every model column that an existing table lacks (one made
+    by an older version); returns ``table.column`` of those added. A new column must be nullable or
+    have a server default, so that the rows already there get a value."""
+    inspector = sa_inspect(conn)
+    added = []
+    for table in SQLModel.metadata.tables.values():
+        if not inspector.has_table(table.name):
+            continue
+        present = {c["name"] for c in inspector.get_columns(table.name)}
+        for column in table.columns:
+            if column.name in present:
+                continue
+            if not column.nullable and column.server_default is None:
+                raise RuntimeError(
+                    f"column {table.name}.{column.name} is missing from the database and has no "
+                    "default for the rows already there: give it a server_default"
+                )
+            ddl = CreateColumn(column).compile(dialect=conn.dialect)
+            conn.execute(text(f"ALTER TABLE {table.name} ADD COLUMN {ddl}"))
+            added.append(f"{table.name}.{column.name}")
+    if added:
+        log.info("database: added columns %s", ", ".join(added))
+    return added
 
 
 def get_row(session: Session, table: type[T], row_id: int, what: str) -> T:

@@ -207,27 +207,60 @@ class BenchResultPublic(BenchResultBase):
     created_at: datetime
 
 
-class ResultCell(SQLModel):
-    """One cell of a results table: the runs of one variant x budget x suite (and Table 3 axes)."""
+class CellRef(SQLModel):
+    """Which cell: a table (``table1``, ``table2``, ``table3``, or the reference rows ``expert`` and
+    ``oracle``) and its axes."""
 
-    table: str | None
-    variant: str | None
+    table: str
+    variant: str
     budget: float | None
     suite: str
     refurbish: float | None
     wp_noise: float | None
+
+
+class ResultCell(CellRef):
+    """One cell of a results table: the runs of one variant x budget x suite (and Table 3 axes).
+
+    The runs of one training seed are one sample set: their episodes are merged by episode id, so
+    a re-run episode counts once (``lbw.tables.sample_set``)."""
+
     metric: str = "success %"
     mean: float | None
-    """Mean success % over the runs (training seeds), as in the paper's tables."""
+    """Mean over the training seeds of each seed's success % over its episodes."""
     std: float | None
-    """Population standard deviation of the success % (0 for one run), as ``lbw.tables``."""
+    """Population standard deviation of the seeds' success % (0 for one seed), as ``lbw.tables``."""
     n: int
+    """Training seeds (sample sets), not runs."""
+    ci95: list[float] | None = None
+    """``[lo, hi]``: the 95 % bootstrap CI of the success % over episodes and seeds (``lbw.stats``);
+    None when a seed's runs carry no per-episode outcomes."""
+    episodes: int = 0
+    """Distinct episodes behind the cell (0 without per-episode outcomes)."""
     runs: list[BenchResultPublic]
+
+
+class ComparisonPublic(SQLModel):
+    """A paired difference A - B of two cells over the episodes both ran (``lbw.tables``)."""
+
+    a: str
+    b: str
+    budget: float | None
+    suite: str
+    diff: float
+    """[percentage points] A's success % minus B's over the shared episodes."""
+    ci95: list[float] | None
+    """``[lo, hi]`` of the paired bootstrap (the same episode draw for both, seeds drawn apart)."""
+    episodes: int
+    """Episodes both cells ran."""
+    a_cell: CellRef
+    b_cell: CellRef
 
 
 class ResultsPublic(SQLModel):
     cells: list[ResultCell]
     count: int
+    comparisons: list[ComparisonPublic] = []
 
 
 # --- episodes ---------------------------------------------------------------------------------
@@ -249,6 +282,18 @@ class EpisodeBase(SQLModel):
     red_lights: int | None = None
     recording: str | None = None
     """The episode's Rerun ``.rrd`` file, when it was recorded."""
+    collision_events: list[dict[str, Any]] = Field(
+        default_factory=list, sa_type=JSON, sa_column_kwargs={"server_default": "[]"}
+    )
+    """Each contact of the ego, at its first step: ``t`` [s], ``type``, ``counterpart``,
+    ``other_kind`` (``vehicle`` | ``pedestrian`` | ``static``), ``other_speed`` [m/s] (null for
+    static), ``other_pose`` ``[x, y, yaw]`` [m, m, rad] in the ego frame (x forward, y left; null
+    for static), ``ego_speed`` [m/s], ``ego_lateral_deviation`` [m] (+ = left of the route)."""
+    turn_deviation: dict[str, list[float]] = Field(
+        default_factory=dict, sa_type=JSON, sa_column_kwargs={"server_default": "{}"}
+    )
+    """``{"left": [...], "right": [...]}``: the largest lateral deviation [m] from the route in each
+    left and right turn driven through."""
     extra: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
     """The rest of the pipeline's episode result, as it came."""
 

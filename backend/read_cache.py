@@ -12,8 +12,8 @@ An answer only changes when what it reads does, and SQLite says when that happen
 A response is kept per (path, query) with the version it was computed at, and simultaneous misses
 for the same key wait for one computation instead of making their own. Only complete 200
 responses are kept; in-memory databases are not cached. Clients that accept gzip (browsers,
-httpx) get the kept body compressed, once per version: a results table of 1,000 runs is 414 kB
-as JSON and 26 kB gzipped.
+httpx) get the kept body compressed, once per version: a results table of 1,000 runs (with its
+CIs and comparisons) is 484 kB as JSON and 29 kB gzipped.
 """
 
 from __future__ import annotations

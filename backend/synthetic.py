@@ -7,10 +7,11 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+from sqlalchemy import insert
 
 from backend import queue
 from backend.db import init_db, make_engine, write_session
-from backend.models import Ablation, BenchResult, JobKind, JobStatus
+from backend.models import Ablation, BenchResult, Episode, JobKind, JobStatus
 
 VARIANTS = ("ego", "lbw", "lbw-early", "lbw-late")
 SUITES = ("nc-regular", "nc-dense", "ob", "nc-empty", "t3-ob")
@@ -18,9 +19,12 @@ BUDGETS = (1, 2, 5, 10, 15, 20, 30, 40, 50, 60)
 FINISHED = (JobStatus.SUCCEEDED, JobStatus.FAILED, JobStatus.CANCELLED)
 
 
-def seed_scale(url: str, results: int = 1000, jobs: int = 500, finished_only: bool = False) -> None:
-    """``results`` bench results (4 variants x 10 budgets x 5 suites x 5 seeds) and ``jobs`` jobs
-    (10 ablations of ``jobs // 10`` steps) into the database at ``url``. The steps take every
+def seed_scale(
+    url: str, results: int = 1000, jobs: int = 500, finished_only: bool = False, episodes: int = 50
+) -> None:
+    """``results`` bench results (4 variants x 10 budgets x 5 suites x 5 seeds) of ``episodes``
+    episodes each (the same episode ids per suite, as real runs of one suite have) and ``jobs``
+    jobs (10 ablations of ``jobs // 10`` steps) into the database at ``url``. The steps take every
     status, or with ``finished_only`` only finished ones, so a running service's workers find
     nothing of them to claim or recover."""
     engine = make_engine(url)
@@ -28,24 +32,43 @@ def seed_scale(url: str, results: int = 1000, jobs: int = 500, finished_only: bo
     rng = np.random.default_rng(0)
     grid = itertools.product(VARIANTS, BUDGETS, SUITES, range(5))
     with write_session(engine) as session:
+        rows: list[dict] = []
         for i, (v, b, s, seed) in enumerate(itertools.islice(grid, results)):
-            rate = float(rng.integers(0, 51)) / 50
-            session.add(
-                BenchResult(
-                    key=f"scale-{i}",
-                    table="table2" if s.startswith("t3-") else "table1",
-                    variant=v,
-                    budget=float(b),
-                    seed=seed,
-                    suite=s,
-                    wp_noise=0.0,
-                    episodes=50,
-                    success_rate=rate,
-                    collision_rate=(1 - rate) / 2,
-                    timeout_rate=(1 - rate) / 2,
-                    route_completion=min(1.0, rate + 0.1),
-                )
+            wins = int(rng.integers(0, episodes + 1))
+            rate = wins / episodes
+            result = BenchResult(
+                key=f"scale-{i}",
+                table="table2" if s.startswith("t3-") else "table1",
+                variant=v,
+                budget=float(b),
+                seed=seed,
+                suite=s,
+                wp_noise=0.0,
+                episodes=episodes,
+                success_rate=rate,
+                collision_rate=(1 - rate) / 2,
+                timeout_rate=(1 - rate) / 2,
+                route_completion=min(1.0, rate + 0.1),
             )
+            session.add(result)
+            session.flush()
+            success = set(rng.permutation(episodes)[:wins].tolist())
+            rows += [
+                {
+                    "result_id": result.id,
+                    "episode": f"{s}-scale-r{k // 2:02d}-s{k % 2}",
+                    "route": k // 2,
+                    "traffic_seed": k % 2,
+                    "outcome": "success" if k in success else ("collision", "timeout")[k % 2],
+                    "collisions": {},
+                    "collision_events": [],
+                    "turn_deviation": {},
+                    "extra": {},
+                }
+                for k in range(episodes)
+            ]
+        if rows:
+            session.execute(insert(Episode), rows)
         statuses = list(FINISHED if finished_only else JobStatus)
         per = jobs // 10
         for a in range(10):

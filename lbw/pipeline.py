@@ -41,6 +41,8 @@ DATA_SEED = 0  # one dataset per budget; the training seed varies, the data does
 TOWN02_SUITES = ("nc-regular", "nc-dense", "ob")
 TOWN03_SUITES = ("t3-nc-regular", "t3-nc-dense", "t3-ob")
 EXPERT = "expert"
+ORACLE = "oracle"
+REFERENCES = (EXPERT, ORACLE)  # benches without a model: the reference rows
 __all__ = [
     "AblationSpec",
     "NoiseStudy",
@@ -91,8 +93,15 @@ class AblationSpec(BaseModel):
     sample_budget: int | None = Field(default=None, ge=1, description="training samples per model")
     town: str = "Town01"
     traffic: Traffic = Traffic.DENSE
-    validate_models: bool = Field(default=True, description="measure val_l1 on the Town02 collection")
+    validate_models: bool = Field(
+        default=True, description="measure val_l1 on the held-out Town01 collection"
+    )
     expert: bool = Field(default=True, description="also bench the expert: the reference row")
+    oracle: bool = Field(
+        default=True,
+        description="also bench the oracle (true-route waypoints through the controller): "
+        "what the controller alone costs",
+    )
     bench_seed: int = 0
     record_episodes: int = Field(
         default=2, ge=0, description="Rerun recordings of each bench's first N episodes"
@@ -151,15 +160,17 @@ PRESETS: dict[str, AblationSpec] = {
         suites=[*TOWN02_SUITES, *TOWN03_SUITES],
         noise_study=NoiseStudy(),
     ),
-    # Answers "does LbW beat Ego at 10 minutes?" in about 30 minutes here: one budget, one seed,
-    # the plain and the late-fusion LbW variant, 25 episodes (routes 0-12) per suite, 100k samples.
+    # Answers "does LbW beat Ego at 10 minutes?" with power: one budget, three training seeds, every
+    # episode of NC-R, NC-D and OB, the plain and the late-fusion LbW variant and the late one
+    # refurbished at beta 0.5 (late fusion is the paper's best variant; the choice reads none of
+    # our test scores), 100k samples per model. Paired comparisons with CIs (lbw.stats).
     "quick": AblationSpec(
         variants=[Variant.EGO, Variant.LBW, Variant.LBW_LATE],
         budgets=[10],
-        seeds=[0],
+        seeds=[0, 1, 2],
         suites=list(TOWN02_SUITES),
-        episodes=25,
         sample_budget=100_000,
+        noise_study=NoiseStudy(variant=Variant.LBW_LATE, budget=10, wp_noise=0.0, refurbish=0.5),
     ),
 }
 
@@ -210,7 +221,7 @@ def _train_key(p: dict[str, Any]) -> str:
 
 
 def bench_config(p: dict[str, Any]) -> BenchConfig:
-    model = EXPERT if p["model"] == EXPERT else str(model_dir(_train_key(p["model"])))
+    model = p["model"] if p["model"] in REFERENCES else str(model_dir(_train_key(p["model"])))
     return BenchConfig(model=model, suite=p["suite"], seed=int(p["seed"]), episodes=p.get("episodes"))
 
 
@@ -277,10 +288,15 @@ def expand(spec: AblationSpec) -> list[Step]:
             tuned_key = add(_train_step(tuned, tuple(k for k in (adapt_key, val_key, model_key) if k)))
             for suite in town03:
                 _add_bench(add, spec, tuned, tuned_key, {**tags, "table": "table2"}, suite)
-    if spec.expert:
-        for suite in spec.suites:
-            tags = {"variant": EXPERT, "suite": suite, "table": "expert"}
-            add(_bench_step(_bench_params(spec, EXPERT, suite), None, tags, f"bench expert {suite}"))
+    for reference, wanted in ((EXPERT, spec.expert), (ORACLE, spec.oracle)):
+        if wanted:
+            for suite in spec.suites:
+                tags = {"variant": reference, "suite": suite, "table": reference}
+                add(
+                    _bench_step(
+                        _bench_params(spec, reference, suite), None, tags, f"bench {reference} {suite}"
+                    )
+                )
     return list(steps.values())
 
 
@@ -339,7 +355,7 @@ def is_done(step: Step) -> bool:
     if step.kind == StepKind.TRAIN:
         return (model_dir(step.key) / "meta.json").is_file()
     cfg = bench_config(step.params)
-    trained = cfg.model == EXPERT or (model_dir(_train_key(step.params["model"])) / "meta.json").is_file()
+    trained = cfg.model in REFERENCES or (model_dir(_train_key(step.params["model"])) / "meta.json").is_file()
     return trained and bench_done(cfg, int(step.params.get("record", 0)))
 
 

@@ -1,14 +1,25 @@
 """The paper's tables from a plan's benchmark results: JSON cells and markdown beside the paper.
 
-A cell is success % as ``{"mean", "std", "n"}`` over training seeds (population std, 0 for one
-seed). ``table1[variant][budget][suite]``; ``table2[variant][suite]`` (Town03 suites);
-``table3[row][suite]`` (waypoint noise with and without refurbishment); ``expert[suite]``.
+A cell is success % as ``{"mean", "std", "n", "ci95": [lo, hi]}`` over training seeds: the mean of
+the seeds' success rates, their population std (0 for one seed), n = seeds, and the 95 % bootstrap
+CI over episodes and seeds (``lbw.stats``; ``ci95`` is None for results without per-episode
+outcomes). ``table1[variant][budget][suite]``; ``table2[variant][suite]`` (Town03 suites);
+``table3[row][suite]`` (waypoint noise with and without refurbishment); the reference rows
+``expert[suite]`` (the privileged autopilot) and ``oracle[suite]`` (true-route waypoints at the
+expert's speeds through the learned agent's controller) are cells too, with n = 1.
+
+``comparisons``: the paper's comparisons that the plan's cells allow, each a **paired** difference
+A - B in percentage points over the episodes both cells ran (``lbw.stats.paired_difference``):
+every LbW variant vs Ego at the same budget and suite, LbW + late vs LbW + early, and refurbished
+vs not (the same variant, budget and noise with and without a refurbishment beta).
 """
 
 from __future__ import annotations
 
-import math
-from typing import TYPE_CHECKING, Any
+from collections.abc import Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+from lbw.stats import Outcomes, cell_summary, excludes_zero, merge_runs, paired_difference
 
 if TYPE_CHECKING:
     from lbw.pipeline import Step
@@ -20,7 +31,17 @@ VARIANT_NAMES = {
     "lbw-early": "LbW + vis early",
     "lbw-late": "LbW + vis late",
     "expert": "Expert",
+    "oracle": "Oracle",
 }
+REFERENCES = ("expert", "oracle")
+"""Rows benched without a model: the tables (and table tags) of the same names."""
+LBW_VARIANTS = ("lbw", "lbw-early", "lbw-late")
+VARIANT_ORDER = ("ego", *LBW_VARIANTS)
+SUITE_ORDER = ("nc-regular", "nc-dense", "ob", "nc-empty", "t3-nc-regular", "t3-nc-dense", "t3-ob")
+OB_SUITES = ("ob", "t3-ob")
+CEILING_MARGIN = 5.0
+"""[points] a suite whose every row (models, expert, oracle) scores at least 100 - this is marked
+as not discriminating."""
 # PROTOCOL.md: the paper's Table 1, success % (mean, std) per variant, budget and suite
 PAPER_TABLE1: dict[str, dict[str, dict[str, tuple[int, int]]]] = {
     "ego": {
@@ -52,51 +73,212 @@ PAPER_TABLE2 = {  # Town03 after adaptation, NC-R / NC-D / OB
 }
 
 
+class CellKey(NamedTuple):
+    """What a results cell is a cell of (its bench steps' tags)."""
+
+    table: str  # table1 | table2 | table3 | expert | oracle
+    variant: str
+    budget: float | None  # [min]; None for the reference rows
+    suite: str
+    refurbish: float | None  # beta; None = off
+    wp_noise: float  # [m]
+
+
+def table_of(tags: Mapping[str, Any]) -> str:
+    """The table a bench result belongs to: its ``table`` tag (Town03 suites make Table 2), or
+    for untagged results the reference row of its variant, else Table 2 or 1 by the suite."""
+    table, suite = tags.get("table"), str(tags.get("suite") or "")
+    if table in (None, "table1") and tags.get("variant") in REFERENCES:
+        return str(tags["variant"])
+    if table in (None, "table1"):
+        return "table2" if suite.startswith("t3-") else "table1"
+    return str(table)
+
+
+def cell_key(tags: Mapping[str, Any]) -> CellKey:
+    table = table_of(tags)
+    budget = tags.get("budget")
+    return CellKey(
+        table=table,
+        variant=str(tags.get("variant") or table),
+        budget=None if budget is None or table in REFERENCES else float(budget),
+        suite=str(tags.get("suite") or ""),
+        refurbish=None if tags.get("refurbish") is None else float(tags["refurbish"]),
+        wp_noise=float(tags.get("wp_noise") or 0.0),
+    )
+
+
+def episode_outcomes(result: Mapping[str, Any]) -> list[tuple[str, bool]] | None:
+    """``(episode id, success)`` of a bench result's ``episode_results``; None when it has none."""
+    episodes = result.get("episode_results")
+    if not episodes:
+        return None
+    return [(str(e.get("episode", i)), e.get("outcome") == "success") for i, e in enumerate(episodes)]
+
+
 def success_cell(rates: list[float]) -> dict[str, Any]:
-    """``{"mean", "std", "n"}`` of success rates (0..1) in percent: population std, 0 for one run."""
+    """A cell from success rates (0..1) alone, for results without per-episode outcomes: mean and
+    population std in percent, ``ci95`` None."""
+    if not rates:
+        return {"mean": None, "std": None, "n": 0, "ci95": None}
     pct = [100.0 * r for r in rates]
-    mean = math.fsum(pct) / len(pct)  # plain floats: statistics.pstdev's exact fractions cost
-    std = math.sqrt(math.fsum((p - mean) ** 2 for p in pct) / len(pct))  # a quarter of /api/results
-    return {"mean": round(mean, 1), "std": round(std, 1), "n": len(pct)}
+    mean = sum(pct) / len(pct)
+    std = (sum((p - mean) ** 2 for p in pct) / len(pct)) ** 0.5
+    return {"mean": round(mean, 1) + 0.0, "std": round(std, 1) + 0.0, "n": len(pct), "ci95": None}
 
 
-def table3_row(tags: dict[str, Any]) -> str:
-    row = f"{tags['variant']} {tags['budget']:g} min, noise {tags['wp_noise']:g} m"
-    return row + (f", refurbish {tags['refurbish']:g}" if tags["refurbish"] is not None else "")
+class SampleSet(NamedTuple):
+    """One training seed's runs of a cell: its episodes (merged by id), or only a success rate."""
+
+    episodes: dict[str, bool] | None
+    rate: float | None  # 0..1, used when no run has per-episode outcomes
 
 
-def tables(steps: list[Step], results: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The tables of every bench step that has a result."""
-    groups: dict[tuple[str, ...], list[float]] = {}
-    expert: dict[str, float] = {}
-    for s in steps:
-        if s.kind != "bench" or s.key not in results:
+def sample_set(runs: Sequence[tuple[list[tuple[str, bool]] | None, float | None, int]]) -> SampleSet:
+    """``runs``: (episode outcomes or None, success rate, episode count) in recording order. The
+    runs with outcomes are merged by episode id (a re-run episode counts once); without any, the
+    rate of the run with the most episodes stands for the seed."""
+    with_episodes = [eps for eps, _, _ in runs if eps]
+    if with_episodes:
+        return SampleSet(merge_runs(with_episodes), None)
+    rated = [(n, i, rate) for i, (_, rate, n) in enumerate(runs) if rate is not None]
+    return SampleSet(None, max(rated)[2] if rated else None)
+
+
+def summarize(sets: Iterable[SampleSet]) -> tuple[dict[str, Any], Outcomes | None]:
+    """A cell and its outcomes (None unless every seed has per-episode outcomes)."""
+    sets = [s for s in sets if s.episodes or s.rate is not None]
+    if sets and all(s.episodes for s in sets):
+        outcomes = Outcomes.from_seeds(s.episodes or {} for s in sets)
+        return cell_summary(outcomes), outcomes
+    rates = [s.rate if s.episodes is None else sum(s.episodes.values()) / len(s.episodes) for s in sets]
+    return success_cell([r for r in rates if r is not None]), None
+
+
+def table3_row(tags: Mapping[str, Any]) -> str:
+    row = f"{tags['variant']} {tags['budget']:g} min, noise {tags['wp_noise'] or 0:g} m"
+    return row + (f", refurbish {tags['refurbish']:g}" if tags.get("refurbish") is not None else "")
+
+
+def row_label(key: CellKey, detailed: bool = False) -> str:
+    """How a comparison names a cell: its variant, or (``detailed``, and for noisy rows) its
+    Table 3 row."""
+    if not detailed and key.refurbish is None and key.wp_noise == 0 and key.table != "table3":
+        return key.variant
+    return table3_row(key._asdict())
+
+
+def comparison_pairs(keys: Iterable[CellKey]) -> list[tuple[CellKey, CellKey]]:
+    """(A, B) for every comparison the paper makes that these cells allow, in table order: each
+    LbW variant vs Ego and late vs early fusion (plain rows of Tables 1 and 2: same budget and
+    suite), and each refurbished row vs the same variant, budget, suite and noise without (a
+    Table 3 row, or the plain Table 1 row when the noise is 0)."""
+    present = set(keys)
+    pairs: list[tuple[CellKey, CellKey]] = []
+    for a in sorted(present, key=_sort_key):
+        if a.table in REFERENCES:
             continue
-        t, rate = s.tags, float(results[s.key]["success_rate"])
-        if t["table"] == "expert":
-            expert[t["suite"]] = round(100.0 * rate, 1)
-        elif t["table"] == "table3":
-            groups.setdefault(("table3", table3_row(t), t["suite"]), []).append(rate)
-        elif t["suite"].startswith("t3-"):
-            groups.setdefault(("table2", t["variant"], t["suite"]), []).append(rate)
-        else:
-            groups.setdefault(("table1", t["variant"], f"{t['budget']:g}", t["suite"]), []).append(rate)
-    out: dict[str, Any] = {"table1": {}, "table2": {}, "table3": {}, "expert": expert}
-    for key, rates in groups.items():
-        node = out[key[0]]
-        for part in key[1:-1]:
-            node = node.setdefault(part, {})
-        node[key[-1]] = success_cell(rates)
+        wanted: list[CellKey] = []
+        if a.refurbish is None and a.wp_noise == 0 and a.table != "table3":
+            if a.variant in LBW_VARIANTS:
+                wanted.append(a._replace(variant="ego"))
+            if a.variant == "lbw-late":
+                wanted.append(a._replace(variant="lbw-early"))
+        elif a.refurbish is not None:
+            wanted.append(a._replace(refurbish=None, table="table3" if a.wp_noise else "table1"))
+        pairs += [(a, b) for b in wanted if b in present]
+    return pairs
+
+
+def _sort_key(k: CellKey) -> tuple:
+    def rank(value: str, order: Sequence[str]) -> int:
+        return order.index(value) if value in order else len(order)
+
+    return (
+        rank(k.table, ("table1", "table2", "table3")),
+        -(k.budget or 0.0),
+        rank(k.suite, SUITE_ORDER),
+        k.suite,
+        rank(k.variant, VARIANT_ORDER),
+        k.variant,
+        k.wp_noise,
+        -1.0 if k.refurbish is None else k.refurbish,
+    )
+
+
+def comparison(a: CellKey, b: CellKey, diff: Mapping[str, Any]) -> dict[str, Any]:
+    """``{"a", "b", "budget", "suite", "diff", "ci95": [lo, hi], "episodes"}``"""
+    detailed = a.refurbish is not None  # refurbished vs not: both rows named in full
+    return {
+        "a": row_label(a, detailed),
+        "b": row_label(b, detailed),
+        "budget": a.budget,
+        "suite": a.suite,
+        "diff": diff["diff"],
+        "ci95": diff["ci95"],
+        "episodes": diff["episodes"],
+    }
+
+
+def comparisons(cells: Mapping[CellKey, Outcomes | None]) -> list[dict[str, Any]]:
+    """The paired differences of :func:`comparison_pairs` whose cells both have per-episode
+    outcomes and share episodes."""
+    out = []
+    for a, b in comparison_pairs(cells):
+        oa, ob = cells[a], cells[b]
+        diff = paired_difference(oa, ob) if oa is not None and ob is not None else None
+        if diff is not None:
+            out.append(comparison(a, b, diff))
     return out
 
 
-def _fmt(cell: dict[str, Any] | None) -> str:
-    if cell is None:
+def tables(steps: list[Step], results: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The tables of every bench step that has a result, the reference rows and the comparisons."""
+    runs: dict[CellKey, dict[Any, list]] = {}
+    for s in steps:
+        if s.kind != "bench" or s.key not in results:
+            continue
+        result = results[s.key]
+        rate = result.get("success_rate")
+        run = (
+            episode_outcomes(result),
+            None if rate is None else float(rate),
+            int(result.get("episodes") or 0),
+        )
+        runs.setdefault(cell_key(s.tags), {}).setdefault(s.tags.get("seed"), []).append(run)
+    out: dict[str, Any] = {"table1": {}, "table2": {}, "table3": {}, "expert": {}, "oracle": {}}
+    outcomes: dict[CellKey, Outcomes | None] = {}
+    for key in runs:  # the plan's order
+        cell, outcomes[key] = summarize(sample_set(r) for r in runs[key].values())
+        if key.table == "table1":
+            out["table1"].setdefault(key.variant, {}).setdefault(f"{key.budget:g}", {})[key.suite] = cell
+        elif key.table == "table2":
+            out["table2"].setdefault(key.variant, {})[key.suite] = cell
+        elif key.table == "table3":
+            out["table3"].setdefault(table3_row(key._asdict()), {})[key.suite] = cell
+        else:
+            out.setdefault(key.table, {})[key.suite] = cell
+    out["comparisons"] = comparisons(outcomes)
+    return out
+
+
+# --- markdown -------------------------------------------------------------------------------------
+
+
+def _num(v: float) -> str:
+    return f"{v:.0f}"
+
+
+def _fmt(cell: Mapping[str, Any] | None) -> str:
+    """``48 [38, 58]`` (mean and 95 % CI), ``(n=3)`` when not one seed; ``48 ± 2`` without a CI."""
+    if cell is None or cell.get("mean") is None:
         return "-"
-    return f"{cell['mean']:.0f} ± {cell['std']:.0f}" + (f" (n={cell['n']})" if cell["n"] != 1 else "")
+    ci = cell.get("ci95")
+    text = _num(cell["mean"]) + (f" [{_num(ci[0])}, {_num(ci[1])}]" if ci else f" ± {_num(cell['std'])}")
+    return text + (f" (n={cell['n']})" if cell["n"] != 1 else "")
 
 
-def _suites_of(rows: dict[str, dict[str, Any]]) -> list[str]:
+def _suites_of(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
     seen: list[str] = []
     for cells in rows.values():
         for suite in cells:
@@ -105,8 +287,57 @@ def _suites_of(rows: dict[str, dict[str, Any]]) -> list[str]:
     return seen
 
 
+def ceiling_suites(result: Mapping[str, Any], margin: float = CEILING_MARGIN) -> list[str]:
+    """OB suites on which the expert, the oracle and every model score within ``margin`` points of
+    100 %: they cannot tell the rows apart."""
+    out = []
+    for suite in OB_SUITES:
+        means = [
+            c[suite]["mean"] for c in _all_rows(result) if suite in c and c[suite].get("mean") is not None
+        ]
+        if means and min(means) >= 100.0 - margin:
+            out.append(suite)
+    return out
+
+
+def _all_rows(result: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    rows: list[Mapping[str, Any]] = [c for v in result.get("table1", {}).values() for c in v.values()]
+    rows += list(result.get("table2", {}).values()) + list(result.get("table3", {}).values())
+    return rows + [result.get(r, {}) for r in REFERENCES]
+
+
+def _reference_rows(result: Mapping[str, Any], columns: list[str], repeat: int = 1) -> list[str]:
+    lines = []
+    for ref in REFERENCES:
+        cells = result.get(ref) or {}
+        if any(s in cells for s in columns):
+            shown = [_fmt(cells.get(s)) for _ in range(repeat) for s in columns]
+            lines.append(f"| {VARIANT_NAMES[ref]} (reference) | " + " | ".join(shown) + " |")
+    return lines
+
+
+def comparisons_markdown(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    lines = [
+        "\n**Paired comparisons** (A - B in points over the same episodes, 95 % CI)\n",
+        "| A - B | budget | suite | diff [95 % CI] | episodes | CI excludes 0 |\n|---|---|---|---|---|---|",
+    ]
+    for c in rows:
+        a, b = VARIANT_NAMES.get(c["a"], c["a"]), VARIANT_NAMES.get(c["b"], c["b"])
+        budget = "-" if c["budget"] is None else f"{c['budget']:g} min"
+        lo, hi = c["ci95"]
+        verdict = ("yes: A better" if lo > 0 else "yes: B better") if excludes_zero(c["ci95"]) else "no"
+        lines.append(
+            f"| {a} - {b} | {budget} | {SUITE_NAMES.get(c['suite'], c['suite'])} | "
+            f"{c['diff']:+.0f} [{lo:+.0f}, {hi:+.0f}] | {c['episodes']} | {verdict} |"
+        )
+    return lines
+
+
 def markdown(result: dict[str, Any]) -> str:
-    """Table 1 (ours and the paper's per cell), Table 2, Table 3 and the expert row."""
+    """Table 1 (ours with the paper's beside each cell), Table 2, Table 3, the expert and oracle
+    reference rows, the paired comparisons, and a note on OB suites at the ceiling."""
     parts: list[str] = []
     t1 = result["table1"]
     budgets = sorted({b for v in t1.values() for b in v}, key=float, reverse=True)
@@ -117,7 +348,7 @@ def markdown(result: dict[str, Any]) -> str:
     ]
     if t1:
         head = ["variant"] + [f"{b} min {SUITE_NAMES.get(s, s)}" for b in budgets for s in suites]
-        parts.append("**Table 1** (Town02, success %, ours / paper)\n")
+        parts.append("**Table 1** (Town02, success % [95 % CI] / the paper's mean ± std)\n")
         parts.append("| " + " | ".join(head) + " |\n|" + "---|" * len(head))
         for variant, by_budget in t1.items():
             cells = []
@@ -127,12 +358,10 @@ def markdown(result: dict[str, Any]) -> str:
                     ours = _fmt(by_budget.get(b, {}).get(s))
                     cells.append(ours + (f" / {paper[0]} ± {paper[1]}" if paper else ""))
             parts.append(f"| {VARIANT_NAMES.get(variant, variant)} | " + " | ".join(cells) + " |")
-        expert = result["expert"]
-        cells = [f"{expert[s]:.0f}" if s in expert else "-" for b in budgets for s in suites]
-        parts.append("| Expert (reference) | " + " | ".join(cells) + " |")
+        parts += _reference_rows(result, suites, repeat=len(budgets))
     for name, title in (
-        ("table2", "**Table 2** (Town03 after adaptation, ours / paper)"),
-        ("table3", "**Table 3** (waypoint noise)"),
+        ("table2", "**Table 2** (Town03 after adaptation, success % [95 % CI] / the paper's)"),
+        ("table3", "**Table 3** (waypoint noise, success % [95 % CI])"),
     ):
         rows = result[name]
         if not rows:
@@ -146,6 +375,16 @@ def markdown(result: dict[str, Any]) -> str:
             published = PAPER_TABLE2.get(row, {}) if name == "table2" else {}
             shown = [_fmt(cells.get(s)) + (f" / {published[s]}" if s in published else "") for s in cols]
             parts.append(f"| {VARIANT_NAMES.get(row, row)} | " + " | ".join(shown) + " |")
-    if result["expert"]:
-        parts.append("\nExpert success %: " + ", ".join(f"{s} {v:.0f}" for s, v in result["expert"].items()))
+        if name == "table2":
+            parts += _reference_rows(result, cols)
+    for ref in REFERENCES:
+        if result.get(ref):
+            listed = ", ".join(f"{s} {_fmt(c)}" for s, c in result[ref].items())
+            parts.append(f"\n{VARIANT_NAMES[ref]} success % [95 % CI]: {listed}")
+    parts += comparisons_markdown(result.get("comparisons") or [])
+    for suite in ceiling_suites(result):
+        parts.append(
+            f"\nNote: {suite} is not discriminating here: the expert, the oracle and every model score "
+            f"within {CEILING_MARGIN:g} points of 100 % on it."
+        )
     return "\n".join(parts) + "\n"

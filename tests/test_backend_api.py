@@ -62,10 +62,11 @@ def test_an_ablation_becomes_jobs_with_dependencies(client) -> None:
     assert kinds["train ego 0.1 min seed 0"] == ("train", [ids["collect Town01 0.1 min"]])
     assert kinds["bench ego 0.1 min s0 nc-empty"][1] == [ids["train ego 0.1 min seed 0"]]
     assert kinds["bench expert nc-empty"] == ("bench", [])
+    assert kinds["bench oracle nc-empty"] == ("bench", [])
     assert body["job"]["kind"] == "ablation" and body["job"]["status"] == "running"
     listed = client.get("/api/jobs", params={"ablation": body["id"], "kind": "bench"}).json()
-    assert listed["count"] == 2 and {j["kind"] for j in listed["data"]} == {"bench"}
-    assert client.get("/api/jobs", params={"status": "queued"}).json()["count"] == 4
+    assert listed["count"] == 3 and {j["kind"] for j in listed["data"]} == {"bench"}
+    assert client.get("/api/jobs", params={"status": "queued"}).json()["count"] == 5
     assert client.get(f"/api/ablations/{body['id']}").json()["job_id"] == body["job_id"]
     r = client.post("/api/ablations", json={"preset": "quick"})
     assert r.status_code == 202 and r.json()["preset"] == "quick"
@@ -175,27 +176,31 @@ def test_results_are_grouped_per_cell_and_recorded_once(client, engine) -> None:
         "nc-empty",
     )
     assert sorted(r["seed"] for r in ego["runs"]) == [0, 1]
-    assert cells[("expert", "expert")]["mean"] == 100.0
+    assert ego["ci95"] == [0.0, 100.0] and ego["episodes"] == 2  # seed 0 twice on episode 1: 0 %
+    assert cells[("expert", "expert")]["mean"] == 100.0 and cells[("expert", "expert")]["budget"] is None
+    assert cells[("oracle", "oracle")]["mean"] == 100.0 and cells[("oracle", "oracle")]["n"] == 1
     assert client.get("/api/results", params={"seed": 1, "variant": "ego"}).json()["cells"][0]["n"] == 1
     assert client.get("/api/results", params={"table": "table3"}).json()["count"] == 0
     assert (
-        client.get("/api/results", params={"refurbish": "none", "ablation": body["id"]}).json()["count"] == 2
+        client.get("/api/results", params={"refurbish": "none", "ablation": body["id"]}).json()["count"] == 3
     )
     run = ego["runs"][0]
     episodes = client.get("/api/episodes", params={"result": run["id"]}).json()
     assert episodes["count"] == 2 and episodes["data"][0]["episode"] == "nc-empty-Town02-r00-s0"
     result = client.get(f"/api/jobs/{body['job_id']}").json()["result"]
-    assert result["tables"]["table1"]["ego"]["0.1"]["nc-empty"] == {"mean": 75.0, "std": 25.0, "n": 2}
+    in_tables = result["tables"]["table1"]["ego"]["0.1"]["nc-empty"]
+    assert in_tables == {k: ego[k] for k in ("mean", "std", "n", "ci95")}  # lbw.tables and the API agree
+    assert result["tables"]["oracle"]["nc-empty"]["mean"] == 100.0
     # the same ablation again: every step is cached, nothing is run or recorded twice
     again = client.post("/api/ablations", json={"spec": {**TINY, "seeds": [0, 1]}}).json()
     assert again["job"]["status"] == "succeeded" and {j["status"] for j in again["jobs"]} == {"succeeded"}
     with Session(engine) as s:
-        assert s.exec(select(func.count()).select_from(BenchResult)).one() == 3
-        assert s.exec(select(func.count()).select_from(Episode)).one() == 6
+        assert s.exec(select(func.count()).select_from(BenchResult)).one() == 4
+        assert s.exec(select(func.count()).select_from(Episode)).one() == 8
 
 
 def test_a_failed_step_fails_its_dependants_and_the_ablation(client, engine) -> None:
-    body = client.post("/api/ablations", json={"spec": {**TINY, "expert": False}}).json()
+    body = client.post("/api/ablations", json={"spec": {**TINY, "expert": False, "oracle": False}}).json()
     with write_session(engine) as s:
         job = queue.claim(s, "w")
         crud.fail_job(s, job.id, "w", "ValueError: no samples", "Traceback ...")
@@ -260,7 +265,7 @@ def test_the_token_guards_mutating_routes(engine, runs) -> None:
         assert c.post(f"/api/jobs/{jid}/cancel").status_code == 401
         assert c.post(f"/api/jobs/{jid}/cancel", headers={"X-API-Token": "s3cret"}).status_code == 200
         assert c.get("/api/jobs").status_code == 200 and c.get("/api/health").status_code == 200
-    assert _job_count(engine) == 5
+    assert _job_count(engine) == 6  # the ablation, collect, train, bench ego, expert, oracle
 
 
 def test_health_and_openapi(client) -> None:

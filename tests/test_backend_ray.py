@@ -41,14 +41,14 @@ def test_an_ablation_runs_as_ray_tasks_and_a_cancel_stops_one(tmp_path, monkeypa
         ablation = client.post("/api/ablations", json={"spec": TINY}).json()
         parent = _wait_for(client, ablation["job_id"], lambda j: j["status"] in FINAL, 300)
         assert parent["status"] == "succeeded", parent["error"]
-        assert parent["result"]["tables"]["expert"] == {"nc-empty": 100.0}
+        assert parent["result"]["tables"]["expert"]["nc-empty"]["mean"] == 100.0
         cells = {c["variant"] for c in client.get("/api/results").json()["cells"]}
-        assert cells == {"ego", "expert"}
+        assert cells == {"ego", "expert", "oracle"}
         first = ablation["jobs"][0]["id"]
         assert "ray task on" in client.get(f"/api/jobs/{first}/log").text  # the log came back
         # a long collect step, cancelled while it drives: ray.cancel(force=True) stops it
         long = client.post(
-            "/api/ablations", json={"spec": {**TINY, "budgets": [5.0], "expert": False}}
+            "/api/ablations", json={"spec": {**TINY, "budgets": [5.0], "expert": False, "oracle": False}}
         ).json()
         collect = next(j for j in long["jobs"] if j["kind"] == "collect")
         _wait_for(client, collect["id"], lambda j: j["message"].startswith("driving"), 120)

@@ -125,9 +125,10 @@ def test_tiny_ablation_end_to_end_across_a_killed_service(runs) -> None:
         assert "stopped heart-beating" in log and log.count("claimed by") == 2 and "succeeded" in log
         assert re.search(r"lbw\.job: +100% ", log)  # the step's progress is in its log too
         table = parent["result"]["tables"]
-        assert table["expert"] == {"nc-empty": 100.0} and table["table1"]["ego"]["0.1"]["nc-empty"]["n"] == 1
+        assert table["expert"]["nc-empty"] == {"mean": 100.0, "std": 0.0, "n": 1, "ci95": [100.0, 100.0]}
+        assert table["table1"]["ego"]["0.1"]["nc-empty"]["n"] == 1 and set(table["oracle"]) == {"nc-empty"}
         cells = {c["variant"]: c for c in client.get("/api/results").json()["cells"]}
-        assert set(cells) == {"ego", "expert"} and cells["expert"]["mean"] == 100.0
+        assert set(cells) == {"ego", "expert", "oracle"} and cells["expert"]["mean"] == 100.0
         ego = cells["ego"]["runs"][0]
         assert (ego["episodes"], ego["suite"], ego["budget"]) == (1, "nc-empty", 0.1)
         episodes = client.get("/api/episodes", params={"result": ego["id"]}).json()["data"]
@@ -138,8 +139,8 @@ def test_tiny_ablation_end_to_end_across_a_killed_service(runs) -> None:
         again = client.post("/api/ablations", json={"spec": TINY}).json()
         assert again["job"]["status"] == "succeeded"
     with Session(make_engine(f"sqlite:///{runs / 'lbw.db'}")) as s:
-        assert s.exec(select(func.count()).select_from(BenchResult)).one() == 2
-        assert s.exec(select(func.count()).select_from(Episode)).one() == 2
+        assert s.exec(select(func.count()).select_from(BenchResult)).one() == 3  # ego, expert, oracle
+        assert s.exec(select(func.count()).select_from(Episode)).one() == 3
 
 
 def _health(api: httpx.Client) -> dict | None:
@@ -151,7 +152,9 @@ def _health(api: httpx.Client) -> dict | None:
 
 def test_cancel_kills_the_running_job_process(runs) -> None:
     with TestClient(_app(runs, workers=1)) as client:
-        ablation = client.post("/api/ablations", json={"spec": {**LONG, "expert": False}}).json()
+        ablation = client.post(
+            "/api/ablations", json={"spec": {**LONG, "expert": False, "oracle": False}}
+        ).json()
         collect = _by_kind(ablation["jobs"], "collect")
         running = _wait(
             lambda: _job(client, collect["id"]),

@@ -47,6 +47,7 @@ VARIANTS = ("ego", "lbw", "lbw-early", "lbw-late")
 TABLE1_SUITES = ("nc-regular", "nc-dense", "ob")
 SEED_OFFSETS = (-4.0, 0.0, 4.0)
 """Success % of seeds 0, 1, 2 around a cell's mean: std = 4 sqrt(2/3) = 3.3."""
+ORACLE_RATES = (0.96, 0.86, 1.0)
 
 
 def _chromium() -> str | None:
@@ -72,9 +73,42 @@ def cell_mean(variant: str, budget: float, suite: str) -> float:
     return float(min(96, max(4, paper + shift)))
 
 
+EPISODES = 50
+COLLISION = {
+    "t": 14.2,
+    "type": "collision_vehicle",
+    "counterpart": 7,
+    "other_kind": "vehicle",
+    "other_speed": 0.0,
+    "other_pose": [3.1, 2.4, 3.12],
+    "ego_speed": 4.6,
+    "ego_lateral_deviation": 1.35,
+}
+"""The diagnostics of Ego 10 min seed 0's first failed NC-R episode (the episode cards show them)."""
+
+
+def episodes_of(suite: str, rate: float, diagnostics: bool = False) -> list[dict]:
+    """50 episodes, the first ``rate`` of them succeeding: the same ids in every run of a suite, so
+    cells get CIs and comparisons pair up."""
+    wins = round(rate * EPISODES)
+    out = []
+    for k in range(EPISODES):
+        ep = {"episode": f"{suite}-Town02-r{k // 2:02d}-s{k % 2}", "route": k // 2, "traffic_seed": k % 2}
+        ep["outcome"] = "success" if k < wins else "collision"
+        if diagnostics and k == wins:
+            ep |= {"collision_events": [COLLISION], "turn_deviation": {"left": [0.42], "right": [0.3]}}
+            ep["reason"] = "collision_vehicle with #7 at t=14.2 s: hit vehicle #7 at 4.6 m/s"
+        out.append(ep)
+    return out
+
+
 def _bench(session, tags: dict, rate: float, episodes: list[dict] | None = None, **result) -> None:
     from backend import crud, queue
     from backend.models import JobKind, JobStatus
+
+    if episodes is None:
+        diagnostics = tags.get("variant") == "ego" and tags.get("budget") == 10.0 and tags.get("seed") == 0
+        episodes = episodes_of(tags["suite"], rate, diagnostics and tags["suite"] == "nc-regular")
 
     key = f"seed-{json.dumps(tags, sort_keys=True)}"
     what = [tags["variant"], f"{tags['budget']:g} min" if tags.get("budget") else None]
@@ -90,13 +124,13 @@ def _bench(session, tags: dict, rate: float, episodes: list[dict] | None = None,
         "episodes": 50,
         **result,
     }
-    if episodes is not None:
-        out["episode_results"], out["episodes"] = episodes, len(episodes)
+    out["episode_results"], out["episodes"] = episodes, len(episodes)
     crud.record_bench(session, job, out)
 
 
 def seed_tables(session) -> None:
-    """Table 1 (4 variants x 3 budgets x 3 seeds x 3 suites), the expert, Table 2 and Table 3."""
+    """Table 1 (4 variants x 3 budgets x 3 seeds x 3 suites), the expert and the oracle, Table 2
+    and Table 3, each run with 50 episodes."""
     for v, b, s in itertools.product(VARIANTS, (60.0, 30.0, 10.0), TABLE1_SUITES):
         for seed, off in enumerate(SEED_OFFSETS):
             rate = (cell_mean(v, b, s) + off) / 100
@@ -104,6 +138,8 @@ def seed_tables(session) -> None:
             _bench(session, {**tags, "table": "table1"}, rate)
     for s, rate in zip(TABLE1_SUITES, (0.98, 0.9, 1.0), strict=True):
         _bench(session, {"variant": "expert", "suite": s, "table": "expert"}, rate)
+    for s, rate in zip(TABLE1_SUITES, ORACLE_RATES, strict=True):
+        _bench(session, {"variant": "oracle", "suite": s, "table": "oracle"}, rate)
     for v, s in itertools.product(VARIANTS, ("t3-nc-regular", "t3-nc-dense", "t3-ob")):
         for seed in range(3):
             tags = {
@@ -266,6 +302,14 @@ def seeded(tmp_path_factory) -> Iterator[Seeded]:
     yield Seeded(runs, url, len(recorded["episode_results"]))
 
 
+def n_of_ego_10_nc_r(n: str) -> str:
+    """A page function: Ego 10 min NC-R shows n seeds (the seed filter refetches the cells)."""
+    return (
+        "() => [...document.querySelectorAll('#table1 tr[data-variant=\"ego\"] td.cell button')]"
+        f".some(b => b.dataset.n === '{n}')"
+    )
+
+
 def _cell(page, variant: str, budget: float | None, suite: str):
     """The button of one Table 1 cell (``budget`` None: the expert row's first budget group)."""
     row = page.locator(f'#table1 tr[data-variant="{variant}"]')
@@ -296,8 +340,16 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
             assert button.get_attribute("data-mean") == f"{mean:g}" and button.get_attribute("data-n") == "3"
             text = button.inner_text()
             assert f"{mean:.1f}" in text and f"± {std:.1f}" in text and "n=3" in text, text
+            lo, hi = float(button.get_attribute("data-ci-lo")), float(button.get_attribute("data-ci-hi"))
+            assert lo < mean < hi and f"[{round(lo)}, {round(hi)}]" in text, text  # the 95 % CI
         expert = _cell(page, "expert", None, "nc-regular")
         assert expert.get_attribute("data-mean") == "98"
+        assert _cell(page, "oracle", None, "nc-dense").get_attribute("data-mean") == "86"  # the oracle row
+        # the paired comparisons under Table 1: 3 LbW variants vs Ego + late vs early, per budget and suite
+        comparisons = page.locator("#comparisons tbody tr")
+        assert comparisons.count() == 4 * 3 * 3
+        late = page.locator('#comparisons tr[data-a="lbw-late"][data-b="ego"][data-suite="nc-regular"]').first
+        assert late.get_attribute("data-excludes-zero") in ("true", "false") and "[" in late.inner_text()
         assert page.locator("#table1 .paper").count() == 0
         page.check("#toggle-paper")
         assert "paper 24 ± 1" in _cell(page, "ego", 10.0, "nc-regular").locator("..").inner_text()
@@ -305,7 +357,8 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         page.locator('[data-filter="suite"] input[value=\'"nc-empty"\']').uncheck()
         assert page.locator("#table1 thead tr").nth(1).locator("th").count() == 9
         shot(page, "dashboard_results.png", full_page=True)
-        page.locator('[data-filter="seed"] input[value="2"]').uncheck()
+        page.locator('[data-filter="seed"] input[value="2"]').uncheck()  # asks the API without seed 2
+        page.wait_for_function(n_of_ego_10_nc_r("2"))
         ego = _cell(page, "ego", 10.0, "nc-regular")
         m = cell_mean("ego", 10.0, "nc-regular")
         assert ego.get_attribute("data-mean") == f"{m - 2:g}" and ego.get_attribute("data-n") == "2"
@@ -313,7 +366,9 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         page.wait_for_selector("#table1 td.cell button")
         assert not page.locator('[data-filter="seed"] input[value="2"]').is_checked()  # kept in localStorage
         assert page.is_checked("#toggle-paper")
+        page.wait_for_function(n_of_ego_10_nc_r("2"))
         page.get_by_role("button", name="Reset filters").click()
+        page.wait_for_function(n_of_ego_10_nc_r("3"))
         assert _cell(page, "ego", 10.0, "nc-regular").get_attribute("data-n") == "3"
         # sorting by a column, the individual runs one click away, the other tables
         _cell(page, "ego", 10.0, "nc-regular").click()
@@ -326,7 +381,7 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         page.click('[data-tab="table3"]')
         assert page.locator("#table3 tbody tr").count() == 2
         page.click('[data-tab="runs"]')
-        assert page.locator("#runs-table tbody tr").count() == 4 * 3 * 3 * 3 + 3 + 1 + 36 + 18
+        assert page.locator("#runs-table tbody tr").count() == 4 * 3 * 3 * 3 + 3 + 3 + 1 + 36 + 18
         page.click('[data-tab="table1"]')
 
         # --- the plot: one SVG per suite, one line per variant with error bars
@@ -337,11 +392,18 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         assert nc_r.locator("g.series").count() == 4 and nc_r.locator("line.errorbar").count() == 12
         point = nc_r.locator('g[data-variant="ego"] circle[data-budget="10"]')
         assert point.get_attribute("data-mean") == f"{cell_mean('ego', 10.0, 'nc-regular'):g}"
+        bar = nc_r.locator('g[data-variant="ego"] line.errorbar').first  # error bars are the 95 % CI
+        assert float(bar.get_attribute("data-lo")) == float(point.get_attribute("data-ci-lo"))
+        assert (
+            nc_r.locator("line.reference.expert").count() == 1
+            and nc_r.locator("line.reference.oracle").count() == 1
+        )
         shot(page, "dashboard_plot.png", full_page=True)
 
         # --- launch: the page's own check, the API's 422 naming the field, then a tiny ablation
         page.goto(f"{url}/#/launch")
         page.wait_for_selector("#launch-form")
+        assert page.is_checked("#f-oracle") and page.is_checked("#f-expert")
         page.fill("#f-budgets", "-1")
         page.click("#launch-submit")
         assert "budgets" in page.inner_text("#launch-error")
@@ -358,7 +420,7 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         page.wait_for_url("**/#/jobs?ablation=*")
         page.wait_for_selector("#jobs-table tbody tr")
         labels = page.locator("#jobs-table tbody tr").all_inner_texts()
-        assert len(labels) == 5 and any("collect Town01 0.1 min" in t for t in labels), labels
+        assert len(labels) == 6 and any("collect Town01 0.1 min" in t for t in labels), labels  # + oracle
         card = page.locator("article.ablation").first
         assert "tiny from the browser" in card.inner_text()
         # its jobs run on the service's workers: a step succeeds and the ablation's progress moves
@@ -383,6 +445,20 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
                 ".test(document.querySelector('article.ablation .badge')?.textContent)",
                 timeout=120_000,
             )
+
+        # --- an episode card's failure reason with its collision diagnostics
+        page.goto(f"{url}/#/results?tab=table1")
+        page.wait_for_selector("#table1 td.cell button")
+        ego_runs = _cell(page, "ego", 10.0, "nc-regular").get_attribute("data-runs")
+        page.goto(f"{url}/#/episodes?results={ego_runs}")
+        page.wait_for_selector("article.episode")
+        hit = page.locator("article.episode ul.collisions li").first
+        assert hit.get_attribute("data-kind") == "vehicle"
+        text = hit.inner_text()
+        assert (
+            "vehicle #7" in text and "3.1 m ahead" in text and "2.4 m left" in text and "1.35 m left" in text
+        ), text
+        assert "turns: left max 0.42 m" in page.locator("article.episode .turns").first.inner_text()
 
         # --- episodes of a cell, with thumbnails, then one in the Rerun web viewer
         page.goto(f"{url}/#/results?tab=table1")

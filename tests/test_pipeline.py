@@ -54,8 +54,8 @@ def test_expansion_shares_data_and_ego_models() -> None:
     ego_keys = {s.key for s in steps if s.kind == StepKind.TRAIN and s.params["variant"] == "ego"}
     assert all(set(s.deps) & ego_keys for s in refurbished)
     benches = [s for s in steps if s.kind == StepKind.BENCH]
-    assert len(benches) == (4 + 16 + 1) * 3  # every model and the expert on three suites
-    assert {s.tags["table"] for s in benches} == {"table1", "table3", "expert"}
+    assert len(benches) == (4 + 16 + 2) * 3  # every model, the expert and the oracle on three suites
+    assert {s.tags["table"] for s in benches} == {"table1", "table3", "expert", "oracle"}
     assert len(expand(PRESETS["paper"])) > len(expand(PRESETS["quick"])) > 0
 
 
@@ -84,14 +84,19 @@ def test_tiny_plan_runs_end_to_end_and_fills_the_tables(tmp_path, monkeypatch) -
     assert set(results) == {s.key for s in steps} and all(is_done(s) for s in steps)
     assert seen.count("done") == len(steps)
     bench = [results[s.key] for s in steps if s.kind == StepKind.BENCH]
-    assert len(bench) == 3 and all(r["episodes"] == 1 and len(r["episode_results"]) == 1 for r in bench)
+    assert len(bench) == 4 and all(r["episodes"] == 1 and len(r["episode_results"]) == 1 for r in bench)
     table = tables(steps, results)
     assert set(table["table1"]) == {"ego", "lbw"}
     cell = table["table1"]["ego"]["0.1"]["nc-empty"]
-    assert cell["n"] == 1 and 0 <= cell["mean"] <= 100
-    assert table["expert"] == {"nc-empty": 100.0}
+    assert cell["n"] == 1 and 0 <= cell["mean"] <= 100 and cell["ci95"] in ([0.0, 0.0], [100.0, 100.0])
+    assert table["expert"] == {"nc-empty": {"mean": 100.0, "std": 0.0, "n": 1, "ci95": [100.0, 100.0]}}
+    assert set(table["oracle"]) == {"nc-empty"} and table["oracle"]["nc-empty"]["n"] == 1
+    (lbw_vs_ego,) = table["comparisons"]  # one episode: the paired difference is that episode's
+    assert (lbw_vs_ego["a"], lbw_vs_ego["b"], lbw_vs_ego["episodes"]) == ("lbw", "ego", 1)
+    assert lbw_vs_ego["ci95"] == [lbw_vs_ego["diff"]] * 2
     text = markdown(table)
-    assert "| Ego |" in text and "Expert" in text
+    assert "| Ego |" in text and "Expert (reference)" in text and "Oracle (reference)" in text
+    assert "**Paired comparisons**" in text
     # the CLI runs the same plan again: every step is reused and the tables are the same
     spec_file = tmp_path / "spec.json"
     spec_file.write_text(json.dumps(TINY))
@@ -100,6 +105,7 @@ def test_tiny_plan_runs_end_to_end_and_fills_the_tables(tmp_path, monkeypatch) -
     assert result.exit_code == 0, result.output
     written = json.loads(out.read_text())
     assert written["table1"] == table["table1"] and written["expert"] == table["expert"]
+    assert written["oracle"] == table["oracle"] and written["comparisons"] == table["comparisons"]
 
 
 def test_ablate_cli_errors(tmp_path) -> None:

@@ -39,7 +39,8 @@ export function messageOf(status, body, text) {
 export async function request(method, path, { body, params, raw } = {}) {
   const url = new URL(`/api${path}`, location.origin);
   for (const [k, v] of Object.entries(params || {})) {
-    if (v !== undefined && v !== null && v !== "") url.searchParams.set(k, v);
+    if (Array.isArray(v)) for (const item of v) url.searchParams.append(k, item); // ?k=1&k=2
+    else if (v !== undefined && v !== null && v !== "") url.searchParams.set(k, v);
   }
   const headers = { Accept: "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";

@@ -1,4 +1,5 @@
-// Episodes of a results cell (outcome, reason, thumbnail) and one episode in the Rerun web viewer
+// Episodes of a results cell (outcome, the failure reason with its collision diagnostics, turn
+// deviations, thumbnail) and one episode in the Rerun web viewer
 // that our backend serves from the rerun wheel (same origin: /api/viewer/?url=/api/artifacts/...).
 import { api } from "./api.js";
 import { getMeta } from "./app.js";
@@ -88,6 +89,39 @@ export async function renderEpisodes(root, { query }) {
   return null;
 }
 
+/** One collision record in words: what was hit, where relative to the ego, and how it drove. */
+export function describeCollision(c) {
+  const what = c.other_kind === "static" ? "a static object" : c.other_kind;
+  const parts = [`t ${Number(c.t).toFixed(1)} s: ${what} #${c.counterpart}`];
+  if (c.other_pose) {
+    const [x, y, yaw] = c.other_pose;
+    parts.push(`${Math.abs(x).toFixed(1)} m ${x >= 0 ? "ahead" : "behind"}, ${Math.abs(y).toFixed(1)} m `
+      + `${y >= 0 ? "left" : "right"}, heading ${Math.round((yaw * 180) / Math.PI)}° to the ego's`);
+  }
+  if (c.other_speed !== null && c.other_speed !== undefined) parts.push(`moving ${Number(c.other_speed).toFixed(1)} m/s`);
+  const dev = Number(c.ego_lateral_deviation);
+  parts.push(`ego ${Number(c.ego_speed).toFixed(1)} m/s, ${Math.abs(dev).toFixed(2)} m ${dev >= 0 ? "left" : "right"} `
+    + "of the route");
+  return parts.join(" · ");
+}
+
+/** "turns: left max 0.52 m over 2, right 0.31 m over 1" from {left: [m], right: [m]}. */
+export function describeTurns(turns) {
+  const sides = ["left", "right"].filter((k) => turns && turns[k] && turns[k].length)
+    .map((k) => `${k} max ${Math.max(...turns[k]).toFixed(2)} m over ${turns[k].length}`);
+  return sides.length ? `turns: ${sides.join(", ")} (largest lateral deviation from the route)` : "";
+}
+
+function diagnostics(ep) {
+  const events = ep.collision_events || [];
+  const turns = describeTurns(ep.turn_deviation);
+  if (!events.length && !turns) return null;
+  return h("div", { class: "diagnostics small" },
+    events.length ? h("ul", { class: "collisions", "aria-label": "collisions" },
+      events.map((c) => h("li", { "data-kind": c.other_kind, "data-type": c.type }, describeCollision(c)))) : null,
+    turns ? h("div", { class: "muted turns" }, turns) : null);
+}
+
 function episodeCard(ep, result) {
   const viewer = `#/episode/${ep.id}?result=${result.id}`;
   const collisions = Object.entries(ep.collisions || {}).map(([k, n]) => `${k.replace("collision_", "")} ${n}`).join(", ");
@@ -99,9 +133,10 @@ function episodeCard(ep, result) {
       : h("div", { class: "noimg" }, "not recorded"),
     h("div", { class: "body" },
       h("div", { class: "title" }, ep.episode),
-      h("div", {}, badge(ep.outcome), " ", h("span", { class: "muted" }, ep.reason || "")),
+      h("div", {}, badge(ep.outcome), " ", h("span", { class: "reason", title: "why the episode ended" }, ep.reason || "")),
       h("div", { class: "small muted" }, `route ${pct(ep.route_completion)} % · ${ep.km_driven == null ? "–" : Number(ep.km_driven).toFixed(2)} km`
         + `${collisions ? ` · collisions: ${collisions}` : ""}${ep.red_lights ? ` · red lights ${ep.red_lights}` : ""}`),
+      diagnostics(ep),
       ep.recording_url ? h("div", { class: "actions" },
         h("a", { class: "btn", href: viewer }, "Open in viewer"),
         h("a", { class: "btn ghost", href: ep.recording_url, download: `${ep.episode}.rrd` }, "Download .rrd")) : null,
@@ -124,7 +159,8 @@ export async function renderEpisode(root, { args, query }) {
     return null;
   }
   root.append(h("h1", {}, ep.episode),
-    h("p", { class: "sub" }, runTitle(result, meta), " · ", badge(ep.outcome), " ", ep.reason || ""));
+    h("p", { class: "sub" }, runTitle(result, meta), " · ", badge(ep.outcome), " ", ep.reason || ""),
+    h("div", { id: "episode-diagnostics" }, diagnostics(ep)));
   if (!ep.recording_url) {
     root.append(emptyState("This episode was not recorded",
       h("p", {}, "Bench with recording on (lbw bench --record) to watch it here.")));

@@ -55,6 +55,7 @@ export function readForm(form, meta) {
   spec.traffic = form.elements.traffic.value;
   spec.validate_models = form.elements.validate_models.checked;
   spec.expert = form.elements.expert.checked;
+  spec.oracle = form.elements.oracle.checked;
   const name = form.elements.name.value.trim();
   if (name.length > 200) errors.name = "at most 200 characters";
   for (const v of spec.variants) if (!meta.variants.includes(v)) errors.variants = `unknown variant ${v}`;
@@ -105,9 +106,12 @@ export async function renderLaunch(root, { query }) {
         meta.traffic.map((t) => h("option", { value: t, selected: t === d.traffic ? "" : null }, t)))),
       h("div", { class: "field" }, h("span", { text: "Options" }),
         h("label", { class: "switch" }, h("input", { type: "checkbox", name: "validate_models", id: "f-validate_models",
-          checked: d.validate_models }), "measure val L1 on the Town02 collection"),
+          checked: d.validate_models }), "measure val L1 on the held-out validation collection"),
         h("label", { class: "switch" }, h("input", { type: "checkbox", name: "expert", id: "f-expert", checked: d.expert }),
-          "bench the expert (reference row)"))),
+          "bench the expert (reference row)"),
+        h("label", { class: "switch", title: "true-route waypoints at the expert's speeds through the learned agent's "
+          + "controller: what the controller alone costs" }, h("input", { type: "checkbox", name: "oracle", id: "f-oracle",
+          checked: d.oracle !== false }), "bench the oracle (reference row)"))),
     h("p", { class: "muted small", id: "launch-size" }),
     h("div", { class: "row", style: "align-items:center" },
       h("button", { type: "submit", id: "launch-submit" }, "Launch"),
@@ -138,7 +142,8 @@ export async function renderLaunch(root, { query }) {
       * spec.refurbish.length * spec.wp_noise.length;
     form.querySelector("#launch-size").textContent = preset
       ? `Preset ${preset} (${describe(meta.presets[preset])}).`
-      : `${runs} bench run${runs === 1 ? "" : "s"} of learned agents${spec.expert ? ` + ${spec.suites.length} expert` : ""}.`;
+      : `${runs} bench run${runs === 1 ? "" : "s"} of learned agents${spec.expert ? ` + ${spec.suites.length} expert` : ""}`
+        + `${spec.oracle ? ` + ${spec.suites.length} oracle` : ""}.`;
   };
   presetSelect.addEventListener("change", () => {
     preset = presetSelect.value;
@@ -245,7 +250,7 @@ function describe(spec) {
 
 export function tinySpec() {
   return { variants: ["ego"], budgets: [0.1], seeds: [0], suites: ["nc-empty"], episodes: 1, sample_budget: 64,
-    validate_models: false, expert: true, refurbish: [null], wp_noise: [0] };
+    validate_models: false, expert: true, oracle: true, refurbish: [null], wp_noise: [0] };
 }
 
 /** Put a spec's values into the form. */
@@ -259,6 +264,6 @@ export function fill(form, spec) {
   for (const name of ["episodes", "sample_budget"]) form.elements[name].value = spec[name] ?? "";
   if (spec.town) form.elements.town.value = spec.town;
   if (spec.traffic) form.elements.traffic.value = spec.traffic;
-  for (const name of ["validate_models", "expert"]) if (name in spec) form.elements[name].checked = !!spec[name];
+  for (const name of ["validate_models", "expert", "oracle"]) if (name in spec) form.elements[name].checked = !!spec[name];
   form.dispatchEvent(new Event("input"));
 }

@@ -1,36 +1,41 @@
-// Success vs data budget: one SVG per Table 1 suite, one line per variant with ±std error bars,
-// drawn here (no plotting library). Follows the Results page's filters.
+// Success vs data budget: one SVG per Table 1 suite, one line per variant with 95 % CI error bars,
+// the expert and the oracle as reference lines, drawn here (no plotting library). Follows the
+// Results page's filters (the seed filter through the API, as there).
 import { getMeta } from "./app.js";
-import { fetchRuns, filterRuns, loadSettings, suiteOrder, tableOf, variantOrder } from "./results.js";
-import { h, clear, store, stats, distinct, fmt1, emptyState, errorBox } from "./util.js";
+import { REFERENCES, cellShown, fetchResults, loadSettings, suiteOrder, variantOrder } from "./results.js";
+import { h, clear, store, distinct, fmt1, fmtCI, emptyState, errorBox } from "./util.js";
 
 export const COLORS = {
   ego: "#6b7280", lbw: "#1f77b4", "lbw-early": "#2ca02c", "lbw-late": "#e8710a", expert: "#111827",
+  oracle: "#7c3aed",
 };
+const DASHES = { expert: "4 3", oracle: "1 3" };
 const EXTRA = ["#9467bd", "#8c564b", "#e377c2", "#17becf"];
 const W = 520, H = 340, M = { left: 52, right: 16, top: 30, bottom: 46 };
 
 export async function renderPlot(root) {
   root.append(h("h1", { text: "Success vs data budget" }),
-    h("p", { class: "sub" }, "Table 1's runs: mean success % over seeds with ±1 std error bars, per suite. "
-      + "The plot follows the filters of the Results page."));
+    h("p", { class: "sub" }, "Table 1's cells: mean success % over seeds with 95 % bootstrap CI error bars (over "
+      + "episodes and seeds), per suite; the expert and the oracle dashed. The plot follows the filters of the "
+      + "Results page."));
   const body = h("div", {}, h("p", { class: "muted", text: "Loading…" }));
   root.append(body);
-  let meta, runs;
+  const settings = loadSettings();
+  let meta, data;
   try {
-    [meta, runs] = await Promise.all([getMeta(), fetchRuns()]);
+    [meta, data] = await Promise.all([getMeta(), fetchResults(settings.exclude)]);
   } catch (err) {
     clear(body).append(errorBox(err));
     return null;
   }
-  const settings = loadSettings();
-  const shown = filterRuns(runs, settings.exclude);
-  const t1 = shown.filter((r) => tableOf(r) === "table1" && r.budget !== null);
+  const shown = data.cells.filter((c) => cellShown(c, settings.exclude));
+  const t1 = shown.filter((c) => c.table === "table1" && c.budget !== null);
   clear(body);
   if (!t1.length) {
-    body.append(emptyState("Nothing to plot yet", h("p", {}, runs.length
+    const any = data.runs.length > 0;
+    body.append(emptyState("Nothing to plot yet", h("p", {}, any
       ? "No Table 1 runs pass the Results page's filters." : "Launch an ablation; its Table 1 runs are plotted here."),
-    h("a", { class: "btn", href: runs.length ? "#/results" : "#/launch" }, runs.length ? "Results" : "Launch")));
+    h("a", { class: "btn", href: any ? "#/results" : "#/launch" }, any ? "Results" : "Launch")));
     return null;
   }
   const paperOn = store.get("plot.paper", false);
@@ -42,13 +47,15 @@ export async function renderPlot(root) {
   }), "Overlay the paper's numbers (dashed)");
   const legend = h("div", { class: "legend", "aria-label": "Legend" },
     variants.map((v, i) => h("span", {}, h("i", { style: `background:${color(v, i)}` }), meta.variant_names[v] || v)),
-    h("span", {}, h("i", { style: "background:repeating-linear-gradient(90deg,#111 0 4px,transparent 4px 7px)" }),
-      "Expert"));
+    REFERENCES.map((ref) => h("span", {}, h("i", {
+      style: `background:repeating-linear-gradient(90deg,${COLORS[ref]} 0 ${ref === "oracle" ? 2 : 4}px,`
+        + `transparent ${ref === "oracle" ? 2 : 4}px 7px)`,
+    }), meta.variant_names[ref] || ref)));
   const plots = h("div", { class: "plots" });
   for (const suite of suiteOrder(distinct(t1, "suite"))) {
-    const expert = shown.filter((r) => tableOf(r) === "expert" && r.suite === suite);
+    const refs = shown.filter((c) => REFERENCES.includes(c.table) && c.suite === suite);
     plots.append(h("figure", { class: "plot", style: "margin:0" },
-      suitePlot(suite, t1.filter((r) => r.suite === suite), expert, variants, color, meta, paperOn),
+      suitePlot(suite, t1.filter((c) => c.suite === suite), refs, variants, color, meta, paperOn),
       h("figcaption", { class: "sr-only" }, `Success percent against data budget for ${suite}`)));
   }
   body.append(h("div", { class: "row", style: "align-items:center" }, toggle), legend, plots);
@@ -67,8 +74,8 @@ function xScale(budgets) {
   return { f: (v) => x0 + (v / b) * (x1 - x0), log: false };
 }
 
-function suitePlot(suite, runs, expert, variants, color, meta, paperOn) {
-  const budgets = distinct(runs, "budget").filter((b) => b !== null);
+function suitePlot(suite, cells, refs, variants, color, meta, paperOn) {
+  const budgets = distinct(cells, "budget").filter((b) => b !== null);
   const paperBudgets = paperOn ? Object.keys(meta.paper.table1.ego || {}).map(Number) : [];
   const allBudgets = [...new Set([...budgets, ...(paperOn && meta.paper.table1.ego?.["60"]?.[suite] ? paperBudgets : [])])];
   const x = xScale(allBudgets);
@@ -101,14 +108,17 @@ function suitePlot(suite, runs, expert, variants, color, meta, paperOn) {
       transform: `rotate(-90 14 ${(M.top + H - M.bottom) / 2})` }, "success %"),
     h("svg:text", { x: M.left, y: 18, "font-size": 14, "font-weight": 600, fill: "#111827" }, `${name}`,
       h("svg:tspan", { "font-weight": 400, fill: "#6b7280", "font-size": 12 }, `  ${suite}`)));
-  // expert reference
-  if (expert.length) {
-    const s = stats(expert);
-    svg.append(h("svg:line", { x1: M.left, x2: W - M.right, y1: y(s.mean), y2: y(s.mean), stroke: COLORS.expert,
-      "stroke-dasharray": "4 3", "stroke-width": 1.2 }, h("svg:title", {}, `Expert: ${fmt1(s.mean)} %`)),
-    h("svg:text", { x: W - M.right - 2, y: y(s.mean) - 4, "text-anchor": "end", "font-size": 10, fill: COLORS.expert },
-      `expert ${fmt1(s.mean)}`));
-    desc.push(`expert ${fmt1(s.mean)}`);
+  // the reference rows: the expert (privileged autopilot) and the oracle (the controller alone)
+  for (const ref of refs) {
+    const name = meta.variant_names[ref.table] || ref.table, c = COLORS[ref.table];
+    const label = `${name} ${fmt1(ref.mean)}${ref.ci95 ? ` ${fmtCI(ref.ci95)}` : ""}`;
+    const up = ref.table === "oracle" ? 12 : -4; // the oracle's label under its line, the expert's above
+    svg.append(h("svg:line", { x1: M.left, x2: W - M.right, y1: y(ref.mean), y2: y(ref.mean), stroke: c,
+      "stroke-dasharray": DASHES[ref.table], "stroke-width": 1.2, class: `reference ${ref.table}`,
+      "data-mean": ref.mean }, h("svg:title", {}, `${label} %`)),
+    h("svg:text", { x: W - M.right - 2, y: y(ref.mean) + up, "text-anchor": "end", "font-size": 10, fill: c },
+      label.toLowerCase()));
+    desc.push(label);
   }
   variants.forEach((v, i) => {
     const c = color(v, i);
@@ -124,22 +134,26 @@ function suitePlot(suite, runs, expert, variants, color, meta, paperOn) {
         }
       }
     }
-    const pts = budgets.map((b) => [b, stats(runs.filter((r) => r.variant === v && r.budget === b))])
-      .filter(([, s]) => s.n > 0).sort((a, b) => a[0] - b[0]);
+    const pts = budgets.map((b) => [b, cells.find((c) => c.variant === v && c.budget === b)])
+      .filter(([, cell]) => cell && cell.mean !== null).sort((a, b) => a[0] - b[0]);
     if (!pts.length) return;
     const g = h("svg:g", { class: "series", "data-variant": v });
     const dx = (i - (variants.length - 1) / 2) * 3; // dodge error bars of equal budgets
-    g.append(h("svg:polyline", { points: pts.map(([b, s]) => `${x.f(b) + dx},${y(s.mean)}`).join(" "), fill: "none",
+    g.append(h("svg:polyline", { points: pts.map(([b, cell]) => `${x.f(b) + dx},${y(cell.mean)}`).join(" "), fill: "none",
       stroke: c, "stroke-width": 2.2 }));
-    for (const [b, s] of pts) {
-      const cx = x.f(b) + dx, lo = y(Math.max(0, s.mean - s.std)), hi = y(Math.min(100, s.mean + s.std));
-      g.append(h("svg:line", { x1: cx, x2: cx, y1: lo, y2: hi, stroke: c, "stroke-width": 1.4, class: "errorbar" }),
-        h("svg:line", { x1: cx - 4, x2: cx + 4, y1: lo, y2: lo, stroke: c, "stroke-width": 1.4 }),
-        h("svg:line", { x1: cx - 4, x2: cx + 4, y1: hi, y2: hi, stroke: c, "stroke-width": 1.4 }),
-        h("svg:circle", { cx, cy: y(s.mean), r: 4, fill: c, class: "point", "data-budget": b, "data-mean": s.mean,
-          "data-std": s.std },
-        h("svg:title", {}, `${meta.variant_names[v] || v}, ${b} min: ${fmt1(s.mean)} ± ${fmt1(s.std)} % (n=${s.n})`)));
-      desc.push(`${v} at ${b} min ${fmt1(s.mean)} ± ${fmt1(s.std)}`);
+    for (const [b, cell] of pts) {
+      // the 95 % CI; a cell without per-episode outcomes has none and gets ±1 std instead
+      const [lo, hi] = cell.ci95 || [Math.max(0, cell.mean - cell.std), Math.min(100, cell.mean + cell.std)];
+      const cx = x.f(b) + dx, y0 = y(lo), y1 = y(hi);
+      const what = cell.ci95 ? `95 % CI ${fmtCI(cell.ci95)}` : `± ${fmt1(cell.std)} (no CI)`;
+      g.append(h("svg:line", { x1: cx, x2: cx, y1: y0, y2: y1, stroke: c, "stroke-width": 1.4, class: "errorbar",
+        "data-lo": lo, "data-hi": hi }),
+      h("svg:line", { x1: cx - 4, x2: cx + 4, y1: y0, y2: y0, stroke: c, "stroke-width": 1.4 }),
+      h("svg:line", { x1: cx - 4, x2: cx + 4, y1: y1, y2: y1, stroke: c, "stroke-width": 1.4 }),
+      h("svg:circle", { cx, cy: y(cell.mean), r: 4, fill: c, class: "point", "data-budget": b, "data-mean": cell.mean,
+        "data-std": cell.std, "data-ci-lo": cell.ci95 ? cell.ci95[0] : null, "data-ci-hi": cell.ci95 ? cell.ci95[1] : null },
+      h("svg:title", {}, `${meta.variant_names[v] || v}, ${b} min: ${fmt1(cell.mean)} %, ${what} (n=${cell.n})`)));
+      desc.push(`${v} at ${b} min ${fmt1(cell.mean)} ${what}`);
     }
     svg.append(g);
   });

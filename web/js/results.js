@@ -1,9 +1,13 @@
 // Results: the paper's Table 1 (variants x data budgets x NC-R / NC-D / OB), Table 2 (Town03),
-// Table 3 (waypoint noise, refurbishment) and every run, filtered and sorted, settings kept.
+// Table 3 (waypoint noise, refurbishment), the paired comparisons and every run, filtered and
+// sorted, settings kept. The cells (mean, std, n seeds, 95 % CI) and the comparisons come from
+// GET /api/results, computed by lbw.tables as the CLI's tables are; the seed filter asks the API
+// again (exclude_seed), the other filters only hide cells.
 import { api } from "./api.js";
 import { getMeta } from "./app.js";
 import {
-  h, clear, store, stats, distinct, fmt1, pct, fmtBudget, fmtBeta, fmtTime, emptyState, errorBox,
+  h, clear, store, distinct, fmt1, fmtCI, fmtDiff, excludesZero, pct, fmtBudget, fmtBeta, fmtTime, emptyState,
+  errorBox,
 } from "./util.js";
 
 export const SUITE_ORDER = ["nc-regular", "nc-dense", "ob", "nc-empty", "t3-nc-regular", "t3-nc-dense", "t3-ob"];
@@ -37,6 +41,10 @@ const DEFAULTS = {
 };
 
 const key = (v) => JSON.stringify(v ?? null);
+/** The reference rows: benched without a model, no budget, seed or beta. */
+export const REFERENCES = ["expert", "oracle"];
+const REFERENCE_NAMES = { expert: "Expert (reference)", oracle: "Oracle (reference)" };
+const CELL_DIMENSIONS = ["variant", "budget", "suite", "refurbish", "wp_noise"];
 
 export function loadSettings() {
   return { ...DEFAULTS, ...store.get("results", {}) };
@@ -44,8 +52,8 @@ export function loadSettings() {
 
 /** Which table a run belongs to (rows recorded outside an ablation have no table tag). */
 export function tableOf(run) {
-  if (run.table) return run.table;
-  if (run.variant === "expert") return "expert";
+  if (run.table && run.table !== "table1") return run.table;
+  if (REFERENCES.includes(run.variant)) return run.variant;
   return run.suite.startsWith("t3-") ? "table2" : "table1";
 }
 
@@ -63,19 +71,35 @@ export function variantOrder(variants, known) {
   });
 }
 
-/** Runs that pass the filters; the expert (no budget, seed, beta) is filtered by variant and suite. */
+/** Runs that pass the filters; the reference rows (no budget, seed, beta) by variant and suite only. */
 export function filterRuns(runs, exclude) {
   return runs.filter((r) => DIMENSIONS.every(([dim]) => {
     const ex = exclude[dim];
     if (!ex || !ex.length) return true;
-    if (r.variant === "expert" && !["variant", "suite"].includes(dim)) return true;
+    if (REFERENCES.includes(r.variant) && !["variant", "suite"].includes(dim)) return true;
     return !ex.includes(key(r[dim]));
   }));
 }
 
+/** Cells (or a comparison's two cells) that pass the filters other than the seed (the API's part). */
+export function cellShown(cell, exclude) {
+  return CELL_DIMENSIONS.every((dim) => {
+    const ex = exclude[dim];
+    if (!ex || !ex.length) return true;
+    if (REFERENCES.includes(cell.table) && !["variant", "suite"].includes(dim)) return true;
+    return !ex.includes(key(cell[dim]));
+  });
+}
+
+/** GET /api/results without the excluded training seeds: {cells, comparisons, runs}. */
+export async function fetchResults(exclude = {}) {
+  const seeds = (exclude.seed || []).map((k) => JSON.parse(k)).filter((s) => s !== null);
+  const data = await api.get("/results", seeds.length ? { exclude_seed: seeds } : {});
+  return { cells: data.cells, comparisons: data.comparisons || [], runs: data.cells.flatMap((c) => c.runs) };
+}
+
 export async function fetchRuns() {
-  const data = await api.get("/results");
-  return data.cells.flatMap((c) => c.runs);
+  return (await fetchResults()).runs;
 }
 
 export async function renderResults(root, { query }) {
@@ -83,13 +107,15 @@ export async function renderResults(root, { query }) {
   if (query.get("tab")) settings.tab = query.get("tab");
   const save = () => store.set("results", settings);
   root.append(h("h1", { text: "Results" }),
-    h("p", { class: "sub" }, "Success % over training seeds (mean ± population std, n runs), "
-      + "as the paper reports them. Click a cell for its runs and episodes."));
+    h("p", { class: "sub" }, "Success % over training seeds: mean with its 95 % bootstrap CI over episodes and "
+      + "seeds [lo, hi], ± the population std over seeds, n seeds. The runs of one seed count each episode once. "
+      + "Below each table, the paper's comparisons as paired differences. Click a cell for its runs and episodes."));
   const body = h("div", { "aria-busy": "true" }, h("p", { class: "muted", text: "Loading results…" }));
   root.append(body);
-  let meta, runs;
+  let meta, all, data;
   try {
-    [meta, runs] = await Promise.all([getMeta(), fetchRuns()]);
+    [meta, all] = await Promise.all([getMeta(), fetchResults()]);
+    data = (settings.exclude.seed || []).length ? await fetchResults(settings.exclude) : all;
   } catch (err) {
     clear(body).append(errorBox(err), h("button", { class: "ghost", onclick: () => renderAgain(root, query) },
       "Retry"));
@@ -98,22 +124,39 @@ export async function renderResults(root, { query }) {
   }
   body.removeAttribute("aria-busy");
   clear(body);
-  if (!runs.length) {
+  if (!all.runs.length) {
     body.append(emptyState("No results yet",
       h("p", {}, "Results appear here as benchmark jobs finish. "),
       h("a", { class: "btn", href: "#/launch" }, "Launch an ablation")));
     return null;
   }
-  const ctx = { meta, runs, settings, save, selected: null };
+  // runs: every run (the filter chips and the runs tab); data: the cells for the seeds kept
+  const ctx = { meta, runs: all.runs, data, settings, save, selected: null };
   const controls = h("div", { class: "panel" });
   const view = h("div", { id: "results-view" });
   const detail = h("div", { id: "cell-detail", "aria-live": "polite" });
   body.append(controls, view, detail);
+  let asked = 0;
   const redraw = () => {
     save();
-    drawControls(controls, ctx, redraw);
+    drawControls(controls, ctx, redraw, refetch);
     drawView(view, detail, ctx, redraw);
   };
+  async function refetch() {
+    const mine = ++asked;
+    view.setAttribute("aria-busy", "true");
+    try {
+      const fresh = (ctx.settings.exclude.seed || []).length ? await fetchResults(ctx.settings.exclude) : all;
+      if (mine !== asked) return; // a later change asked again
+      ctx.data = fresh;
+      ctx.selected = null;
+      redraw();
+    } catch (err) {
+      clear(view).append(errorBox(err));
+    } finally {
+      if (mine === asked) view.removeAttribute("aria-busy");
+    }
+  }
   redraw();
   return null;
 }
@@ -123,7 +166,7 @@ function renderAgain(root, query) {
   renderResults(root, { query });
 }
 
-function drawControls(el, ctx, redraw) {
+function drawControls(el, ctx, redraw, refetch) {
   const { runs, settings, meta } = ctx;
   clear(el);
   const tabs = h("div", { class: "tabs", role: "tablist", "aria-label": "Tables" },
@@ -133,9 +176,9 @@ function drawControls(el, ctx, redraw) {
     }, label)));
   const filters = h("div", { class: "row", id: "filters" });
   for (const [dim, label] of DIMENSIONS) {
-    const pool = ["variant", "suite"].includes(dim) ? runs : runs.filter((r) => r.variant !== "expert");
+    const pool = ["variant", "suite"].includes(dim) ? runs : runs.filter((r) => !REFERENCES.includes(r.variant));
     let values = distinct(pool, dim);
-    if (dim === "variant") values = variantOrder(values, [...meta.variants, "expert"]);
+    if (dim === "variant") values = variantOrder(values, [...meta.variants, ...REFERENCES]);
     if (dim === "suite") values = suiteOrder(values);
     if (values.length === 0) continue;
     const ex = new Set(settings.exclude[dim] || []);
@@ -148,7 +191,10 @@ function drawControls(el, ctx, redraw) {
           const s = new Set(settings.exclude[dim] || []);
           if (e.target.checked) s.delete(key(v)); else s.add(key(v));
           settings.exclude[dim] = [...s];
-          redraw();
+          if (dim === "seed") {
+            ctx.save();
+            refetch(); // the cells and comparisons of the seeds kept come from the API
+          } else redraw();
         },
       }), String(show(v))))));
   }
@@ -161,7 +207,11 @@ function drawControls(el, ctx, redraw) {
       type: "checkbox", id: "toggle-grouped", checked: settings.grouped,
       onchange: (e) => { settings.grouped = e.target.checked; redraw(); },
     }), "Group over seeds"),
-    h("button", { class: "ghost", onclick: () => { settings.exclude = {}; redraw(); } }, "Reset filters"),
+    h("button", { class: "ghost", onclick: () => {
+      const seeds = (settings.exclude.seed || []).length;
+      settings.exclude = {};
+      if (seeds) { ctx.save(); refetch(); } else redraw();
+    } }, "Reset filters"),
     h("span", { class: "muted small" }, `${filterRuns(runs, settings.exclude).length} of ${runs.length} runs shown`));
   el.append(tabs, filters, toggles);
 }
@@ -175,45 +225,44 @@ function drawView(view, detail, ctx, redraw) {
     view.append(runsTable(shown, ctx, redraw));
     return;
   }
-  const table = tab === "table1" ? table1(shown, ctx, redraw, detail)
-    : tab === "table2" ? table2(shown, ctx, redraw, detail) : table3(shown, ctx, redraw, detail);
-  view.append(table);
+  const cells = ctx.data.cells.filter((c) => cellShown(c, ctx.settings.exclude));
+  const table = tab === "table1" ? table1(cells, ctx, redraw, detail)
+    : tab === "table2" ? table2(cells, ctx, redraw, detail) : table3(cells, ctx, redraw, detail);
+  view.append(table, comparisonsTable(ctx, tab));
   if (ctx.selected) showCell(detail, ctx, ctx.selected);
 }
 
 // --- grouped tables ------------------------------------------------------------------------------
 
-function groupBy(runs, keyOf) {
-  const m = new Map();
-  for (const r of runs) {
-    const k = keyOf(r);
-    if (!m.has(k)) m.set(k, []);
-    m.get(k).push(r);
-  }
-  return m;
+function byKey(cells, keyOf) {
+  return new Map(cells.map((c) => [keyOf(c), c]));
 }
 
-function cellButton(runs, ctx, title, paper, detail, redraw) {
+function cellButton(cell, ctx, title, paper, detail, redraw) {
   const td = h("td", { class: "cell" });
-  if (!runs || !runs.length) {
+  if (!cell || !cell.runs.length) {
     td.append(h("span", { class: "muted", title: "no runs", style: "display:block;padding:.45em" }, "–"),
       paper || "");
     return td;
   }
-  const s = stats(runs);
-  const id = runs.map((r) => r.id).join(",");
+  const id = cell.runs.map((r) => r.id).join(",");
+  const ci = cell.ci95;
+  const spread = `${cell.n > 1 ? `± ${fmt1(cell.std)} · ` : ""}n=${cell.n}`;
   const content = ctx.settings.grouped
-    ? [h("span", { class: "val" }, fmt1(s.mean)), s.n > 1 ? h("span", { class: "pm" }, ` ± ${fmt1(s.std)}`) : null,
-      h("span", { class: "n" }, `n=${s.n}`)]
-    : [...runs].sort((a, b) => (a.seed ?? -1) - (b.seed ?? -1)).map((r) => h("span", { class: "n run" },
+    ? [h("span", { class: "val" }, fmt1(cell.mean)),
+      ci ? h("span", { class: "ci", title: `95 % CI ${fmt1(ci[0])} to ${fmt1(ci[1])}` }, ` ${fmtCI(ci)}`) : null,
+      h("span", { class: "n" }, spread)]
+    : [...cell.runs].sort((a, b) => (a.seed ?? -1) - (b.seed ?? -1)).map((r) => h("span", { class: "n run" },
       `${r.seed === null || r.seed === undefined ? "" : `s${r.seed}: `}${pct(r.success_rate)}`));
   td.append(h("button", {
     "aria-expanded": String(ctx.selected && ctx.selected.id === id),
     "aria-controls": "cell-detail",
-    "aria-label": `${title}: ${fmt1(s.mean)} plus or minus ${fmt1(s.std)} percent over ${s.n} runs`,
-    "data-mean": s.mean, "data-std": s.std, "data-n": s.n, "data-runs": id,
+    "aria-label": `${title}: ${fmt1(cell.mean)} percent${ci ? `, 95 % CI ${fmt1(ci[0])} to ${fmt1(ci[1])}` : ""}, `
+      + `plus or minus ${fmt1(cell.std)} over ${cell.n} seed${cell.n === 1 ? "" : "s"}`,
+    "data-mean": cell.mean, "data-std": cell.std, "data-n": cell.n, "data-runs": id,
+    "data-ci-lo": ci ? ci[0] : null, "data-ci-hi": ci ? ci[1] : null,
     onclick: () => {
-      ctx.selected = ctx.selected && ctx.selected.id === id ? null : { id, title, runs };
+      ctx.selected = ctx.selected && ctx.selected.id === id ? null : { id, title, cell };
       redraw();
       if (ctx.selected) detail.scrollIntoView({ block: "nearest" });
     },
@@ -232,8 +281,8 @@ function sortRows(rows, sort, valueOf) {
   return [...rows].sort((a, b) => {
     if (sort.key === "variant") return dir * (a.order - b.order);
     const va = valueOf(a, sort.key), vb = valueOf(b, sort.key);
-    if (va === null) return 1;
-    if (vb === null) return -1;
+    if (va === null || va === undefined) return 1;
+    if (vb === null || vb === undefined) return -1;
     return dir * (va - vb);
   });
 }
@@ -250,25 +299,36 @@ function sortButton(label, k, ctx, redraw, title) {
   }, label);
 }
 
-function table1(runs, ctx, redraw, detail) {
+/** The expert and oracle rows of a table: one cell per column (``columns`` repeats the suites). */
+function referenceRows(cells, columns, ctx, detail, redraw, name) {
+  return REFERENCES.map((ref) => {
+    const mine = byKey(cells.filter((c) => c.table === ref), (c) => c.suite);
+    if (!columns.some((s) => mine.has(s))) return null;
+    return h("tr", { class: `reference ${ref}`, "data-variant": ref },
+      h("th", { scope: "row", class: "rowhead", title: ref === "oracle"
+        ? "true-route waypoints at the expert's speeds through the learned agent's controller"
+        : "the privileged autopilot" }, REFERENCE_NAMES[ref]),
+      columns.map((s) => cellButton(mine.get(s), ctx, `${REFERENCE_NAMES[ref]}, ${name(s)}`, null, detail, redraw)));
+  });
+}
+
+function table1(cells, ctx, redraw, detail) {
   const { meta, settings } = ctx;
-  const t1 = runs.filter((r) => tableOf(r) === "table1");
-  const expert = runs.filter((r) => tableOf(r) === "expert" && !r.suite.startsWith("t3-"));
+  const t1 = cells.filter((c) => c.table === "table1");
+  const refs = cells.filter((c) => REFERENCES.includes(c.table) && !c.suite.startsWith("t3-"));
   if (!t1.length) return emptyState("No Table 1 runs match", h("p", {}, "Change the filters or launch an ablation."));
   const budgets = distinct(t1, "budget").filter((b) => b !== null).sort((a, b) => b - a);
-  const suites = suiteOrder([...new Set([...distinct(t1, "suite"), ...distinct(expert, "suite")])]);
-  const groups = groupBy(t1, (r) => `${r.variant}|${r.budget}|${r.suite}`);
-  const experts = groupBy(expert, (r) => r.suite);
+  const suites = suiteOrder([...new Set([...distinct(t1, "suite"), ...distinct(refs, "suite")])]);
+  const groups = byKey(t1, (c) => `${c.variant}|${c.budget}|${c.suite}`);
   const variants = variantOrder(distinct(t1, "variant"), meta.variants);
   const rows = variants.map((v, order) => ({ variant: v, order }));
   const valueOf = (row, k) => {
     const [b, s] = k.split("|");
-    const g = groups.get(`${row.variant}|${b}|${s}`);
-    return g ? stats(g).mean : null;
+    return groups.get(`${row.variant}|${b}|${s}`)?.mean ?? null;
   };
   const name = (s) => meta.suite_names[s] || s;
   const table = h("table", { id: "table1", "aria-label": "Table 1: success % on Town02 by variant and data budget" },
-    h("caption", { class: "sr-only", text: "Table 1, success percent, mean plus or minus std over seeds" }),
+    h("caption", { class: "sr-only", text: "Table 1, success percent, mean with 95 % CI over episodes and seeds" }),
     h("thead", {},
       h("tr", {}, h("th", { rowspan: 2, scope: "col", class: "rowhead" },
         sortButton("Variant", "variant", ctx, redraw)),
@@ -283,29 +343,22 @@ function table1(runs, ctx, redraw, detail) {
           return cellButton(groups.get(`${variant}|${b}|${s}`), ctx,
             `${meta.variant_names[variant] || variant}, ${fmtBudget(b)}, ${name(s)}`, paperNote(p), detail, redraw);
         })))),
-      expert.length ? h("tr", { class: "expert", "data-variant": "expert" },
-        h("th", { scope: "row", class: "rowhead" }, "Expert (reference)"),
-        budgets.map(() => suites.map((s) => cellButton(experts.get(s), ctx, `Expert, ${name(s)}`, null, detail,
-          redraw)))) : null));
+      referenceRows(refs, budgets.flatMap(() => suites), ctx, detail, redraw, name)));
   return h("div", { class: "table-wrap" }, table);
 }
 
-function table2(runs, ctx, redraw, detail) {
+function table2(cells, ctx, redraw, detail) {
   const { meta, settings } = ctx;
-  const t2 = runs.filter((r) => tableOf(r) === "table2");
-  const expert = runs.filter((r) => tableOf(r) === "expert" && r.suite.startsWith("t3-"));
+  const t2 = cells.filter((c) => c.table === "table2");
+  const refs = cells.filter((c) => REFERENCES.includes(c.table) && c.suite.startsWith("t3-"));
   if (!t2.length) {
     return emptyState("No Table 2 runs match",
       h("p", {}, "Table 2 needs the Town03 suites (t3-nc-regular, t3-nc-dense, t3-ob), e.g. the paper preset."));
   }
   const suites = suiteOrder(distinct(t2, "suite"));
-  const groups = groupBy(t2, (r) => `${r.variant}|${r.suite}`);
-  const experts = groupBy(expert, (r) => r.suite);
+  const groups = byKey(t2, (c) => `${c.variant}|${c.suite}`);
   const rows = variantOrder(distinct(t2, "variant"), meta.variants).map((variant, order) => ({ variant, order }));
-  const valueOf = (row, k) => {
-    const g = groups.get(`${row.variant}|${k.split("|")[1]}`);
-    return g ? stats(g).mean : null;
-  };
+  const valueOf = (row, k) => groups.get(`${row.variant}|${k.split("|")[1]}`)?.mean ?? null;
   const name = (s) => meta.suite_names[s] || s;
   const table = h("table", { id: "table2", "aria-label": "Table 2: success % on Town03 after adaptation" },
     h("thead", {}, h("tr", {}, h("th", { scope: "col", class: "rowhead" }, sortButton("Variant", "variant", ctx, redraw)),
@@ -315,48 +368,93 @@ function table2(runs, ctx, redraw, detail) {
         h("th", { scope: "row", class: "rowhead" }, meta.variant_names[variant] || variant),
         suites.map((s) => cellButton(groups.get(`${variant}|${s}`), ctx, `${variant}, ${name(s)} Town03`,
           settings.paper ? paperNote((meta.paper.table2[variant] || {})[s], false) : null, detail, redraw)))),
-      expert.length ? h("tr", { class: "expert" }, h("th", { scope: "row", class: "rowhead" }, "Expert (reference)"),
-        suites.map((s) => cellButton(experts.get(s), ctx, `Expert, ${name(s)}`, null, detail, redraw))) : null));
+      referenceRows(refs, suites, ctx, detail, redraw, name)));
   return h("div", { class: "table-wrap" }, table);
 }
 
-function table3(runs, ctx, redraw, detail) {
+const rowKey = (c) => `${c.variant}|${c.budget}|${c.wp_noise}|${c.refurbish}`;
+
+/** A Table 3 row (or a comparison's cell) in words. */
+function rowLabel(c, meta) {
+  return `${meta.variant_names[c.variant] || c.variant}, ${fmtBudget(c.budget)}, noise ${c.wp_noise} m, `
+    + `${c.refurbish === null ? "no refurbishment" : `refurbish β = ${c.refurbish}`}`;
+}
+
+function table3(cells, ctx, redraw, detail) {
   const { meta } = ctx;
-  const t3 = runs.filter((r) => tableOf(r) === "table3");
+  const t3 = cells.filter((c) => c.table === "table3");
   if (!t3.length) {
     return emptyState("No Table 3 runs match",
       h("p", {}, "Table 3 compares waypoint noise with and without refurbishment (the paper preset's noise study)."));
   }
   const suites = suiteOrder(distinct(t3, "suite"));
-  const rowKey = (r) => `${r.variant}|${r.budget}|${r.wp_noise}|${r.refurbish}`;
-  const groups = groupBy(t3, (r) => `${rowKey(r)}|${r.suite}`);
-  const rowRuns = groupBy(t3, rowKey);
-  const rows = [...rowRuns.values()].map((rs) => rs[0])
+  const groups = byKey(t3, (c) => `${rowKey(c)}|${c.suite}`);
+  const rows = [...byKey(t3, rowKey).values()]
     .sort((a, b) => a.variant.localeCompare(b.variant) || a.budget - b.budget || a.wp_noise - b.wp_noise
       || (a.refurbish ?? -1) - (b.refurbish ?? -1));
-  const label = (r) => `${meta.variant_names[r.variant] || r.variant}, ${fmtBudget(r.budget)}, noise ${r.wp_noise} m, `
-    + `${r.refurbish === null ? "no refurbishment" : `refurbish β = ${r.refurbish}`}`;
   const name = (s) => meta.suite_names[s] || s;
   const table = h("table", { id: "table3", "aria-label": "Table 3: waypoint noise and refurbishment" },
     h("thead", {}, h("tr", {}, h("th", { scope: "col", class: "rowhead" }, "Row"),
       suites.map((s) => h("th", { scope: "col", title: s }, name(s))))),
-    h("tbody", {}, rows.map((r) => h("tr", {}, h("th", { scope: "row", class: "rowhead" }, label(r)),
-      suites.map((s) => cellButton(groups.get(`${rowKey(r)}|${s}`), ctx, `${label(r)}, ${name(s)}`, null, detail,
+    h("tbody", {}, rows.map((r) => h("tr", {}, h("th", { scope: "row", class: "rowhead" }, rowLabel(r, meta)),
+      suites.map((s) => cellButton(groups.get(`${rowKey(r)}|${s}`), ctx, `${rowLabel(r, meta)}, ${name(s)}`, null, detail,
         redraw))))));
   return h("div", { class: "table-wrap" }, table);
+}
+
+// --- paired comparisons --------------------------------------------------------------------------
+
+/** The comparisons of a tab's table whose two cells pass the filters. */
+export function comparisonsOf(data, exclude, table) {
+  return data.comparisons.filter((c) => c.a_cell.table === table && cellShown(c.a_cell, exclude)
+    && cellShown(c.b_cell, exclude));
+}
+
+function comparisonsTable(ctx, tab) {
+  const { meta } = ctx;
+  const rows = comparisonsOf(ctx.data, ctx.settings.exclude, tab);
+  // a refurbished row vs the same row without: both named in full; otherwise by their variants
+  const detailed = (c) => c.a_cell.refurbish !== null || c.a_cell.table === "table3";
+  const side = (c, cell) => (detailed(c) ? rowLabel(cell, meta) : meta.variant_names[cell.variant] || cell.variant);
+  const section = h("section", { class: "comparisons", "aria-labelledby": "comparisons-title" },
+    h("h2", { id: "comparisons-title" }, "Paired comparisons"),
+    h("p", { class: "muted small" }, "A − B in percentage points over the episodes both cells ran (the same routes "
+      + "and traffic seeds), with the 95 % bootstrap CI: each draw resamples the episodes once for both and each "
+      + "side's seeds on their own. ", h("strong", {}, "Bold"), " rows: the CI excludes 0."));
+  if (!rows.length) {
+    section.append(h("p", { class: "muted" }, "No comparison here: it needs an LbW variant and Ego (or late and early "
+      + "fusion, or a row with and without refurbishment) with per-episode outcomes on shared episodes."));
+    return section;
+  }
+  section.append(h("div", { class: "table-wrap" }, h("table", { class: "list", id: "comparisons" },
+    h("thead", {}, h("tr", {}, ["A", "B", "Budget", "Suite", "A − B [95 % CI]", "Episodes", "CI excludes 0"]
+      .map((c, i) => h("th", { scope: "col", class: i >= 4 ? "num" : "" }, c)))),
+    h("tbody", {}, rows.map((c) => {
+      const sure = excludesZero(c.ci95);
+      return h("tr", { class: sure ? "excludes-zero" : "", "data-a": c.a, "data-b": c.b, "data-suite": c.suite,
+        "data-diff": c.diff, "data-excludes-zero": String(sure) },
+      h("td", {}, side(c, c.a_cell)), h("td", {}, side(c, c.b_cell)), h("td", {}, fmtBudget(c.budget)),
+      h("td", { title: c.suite }, meta.suite_names[c.suite] || c.suite),
+      h("td", { class: "num" }, fmtDiff(c.diff, c.ci95)), h("td", { class: "num" }, c.episodes),
+      h("td", { class: "num" }, sure ? (c.ci95[0] > 0 ? "yes, A better" : "yes, B better") : "no"));
+    })))));
+  return section;
 }
 
 // --- the runs behind one cell ------------------------------------------------------------------
 
 function showCell(detail, ctx, sel) {
-  const runs = [...sel.runs].sort((a, b) => (a.seed ?? -1) - (b.seed ?? -1));
-  const s = stats(runs);
+  const { cell } = sel;
+  const runs = [...cell.runs].sort((a, b) => (a.seed ?? -1) - (b.seed ?? -1));
   const ids = runs.map((r) => r.id).join(",");
+  const ci = cell.ci95 ? `, 95 % CI [${fmt1(cell.ci95[0])}, ${fmt1(cell.ci95[1])}]` : " (no CI: no per-episode outcomes)";
   detail.append(h("section", { class: "panel", "aria-label": "Runs of the selected cell" },
     h("div", { class: "row", style: "justify-content:space-between;align-items:baseline" },
       h("h2", { style: "margin:0" }, sel.title),
       h("a", { class: "btn", href: `#/episodes?results=${ids}`, id: "cell-episodes" }, "Episodes of this cell")),
-    h("p", { class: "muted" }, `${fmt1(s.mean)} ± ${fmt1(s.std)} success % over n = ${s.n} run${s.n === 1 ? "" : "s"}`),
+    h("p", { class: "muted" }, `${fmt1(cell.mean)} success %${ci} · ± ${fmt1(cell.std)} over n = ${cell.n} `
+      + `seed${cell.n === 1 ? "" : "s"} · ${cell.episodes} distinct episodes`
+      + `${runs.length > cell.n ? ` · ${runs.length} runs: the runs of one seed count each episode once` : ""}`),
     h("table", { class: "list" },
       h("thead", {}, h("tr", {}, ["Seed", "Success %", "Collision %", "Timeout %", "Route %", "Episodes", "Model", ""]
         .map((c, i) => h("th", { scope: "col", class: i && i < 6 ? "num" : "" }, c)))),

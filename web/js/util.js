@@ -59,6 +59,20 @@ export function stats(runs) {
   return { mean: round1(mean), std: round1(Math.sqrt(variance)), n: pct.length };
 }
 
+/** "[38, 58]": a 95 % CI in whole percent (its exact bounds go in titles and data attributes). */
+export function fmtCI(ci) {
+  return ci ? `[${Math.round(ci[0])}, ${Math.round(ci[1])}]` : "";
+}
+
+/** "+12.0 [+2.0, +22.0]": a paired difference and its CI in percentage points. */
+export function fmtDiff(d, ci) {
+  const s = (x) => `${x > 0 ? "+" : x < 0 ? "−" : ""}${Math.abs(x).toFixed(1)}`;
+  return `${s(d)}${ci ? ` [${s(ci[0])}, ${s(ci[1])}]` : ""}`;
+}
+
+/** Whether a difference's CI lies wholly above or below 0 (as lbw.stats.excludes_zero). */
+export const excludesZero = (ci) => !!ci && (ci[0] > 0 || ci[1] < 0);
+
 export const round1 = (x) => Math.round(x * 10) / 10;
 export const fmt1 = (x) => (x === null || x === undefined ? "–" : (Math.round(x * 10) / 10).toFixed(1));
 export const pct = (x) => (x === null || x === undefined ? "–" : `${(100 * x).toFixed(1)}`);

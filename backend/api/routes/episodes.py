@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query
 from sqlmodel import col, select
@@ -34,8 +34,18 @@ def list_episodes(
     rows = session.exec(select(Episode).where(Episode.result_id == result).order_by(col(Episode.id))).all()
     data = [
         EpisodePublic.model_validate(
-            e, update={"recording_url": recording_url(settings.runs_dir, e.recording)}
+            e, update={"recording_url": recording_url(settings.runs_dir, e.recording), **_diagnostics(e)}
         )
         for e in rows
     ]
     return EpisodesPublic(data=data, count=len(data))
+
+
+def _diagnostics(e: Episode) -> dict[str, Any]:
+    """The collision records and turn deviations of an episode recorded before they had columns
+    (they came in ``extra`` then)."""
+    return {
+        name: e.extra[name]
+        for name in ("collision_events", "turn_deviation")
+        if not getattr(e, name) and e.extra.get(name)
+    }

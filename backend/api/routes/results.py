@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Response
+from pydantic import Field
 
 from backend import crud
 from backend.api.deps import SQL_INT_MAX, IdPath, IdQuery, SessionDep, json_response
@@ -13,6 +14,7 @@ from backend.errors import InvalidRequest
 from backend.models import BenchResult, BenchResultPublic, ResultsPublic
 
 router = APIRouter(prefix="/results", tags=["results"])
+SeedValue = Annotated[int, Field(ge=-SQL_INT_MAX, le=SQL_INT_MAX)]
 
 
 def _beta(value: str | None) -> tuple[float | None, bool]:
@@ -37,10 +39,16 @@ def results_table(
     wp_noise: float | None = None,
     table: str | None = None,
     ablation: IdQuery = None,
+    exclude_seed: Annotated[list[SeedValue] | None, Query()] = None,
 ) -> Response:
-    """Cells of variant x budget x suite (and Table 3's refurbish x wp_noise): mean and population std
-    of the success rate over the runs (seeds) behind the cell, with the runs. ``refurbish=none``
-    keeps the rows without refurbishment."""
+    """Cells of variant x budget x suite (and Table 3's refurbish x wp_noise), with the runs behind
+    each: the mean and population std of the success % over the training seeds (``n``), and its
+    95 % bootstrap CI over episodes and seeds (``ci95``). The runs of one seed are one sample set
+    whose episodes are merged by id: no episode counts twice. ``comparisons``: the paper's paired
+    differences between cells (each LbW variant vs Ego, late vs early fusion, refurbished vs not)
+    over the episodes both ran, with their CIs. ``refurbish=none`` keeps the rows without
+    refurbishment; ``exclude_seed`` (repeatable) leaves training seeds out (the expert and oracle
+    rows have none and stay)."""
     beta, no_beta = _beta(refurbish)
     filters = crud.ResultFilter(
         variant=variant,
@@ -52,6 +60,7 @@ def results_table(
         wp_noise=wp_noise,
         table=table,
         ablation=ablation,
+        exclude_seeds=tuple(sorted(set(exclude_seed or ()))),
     )
     return json_response(crud.results_table(session, filters))
 
