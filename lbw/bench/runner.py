@@ -330,6 +330,12 @@ def _run_pool(
             f.result()  # a worker's error surfaces here
 
 
+def stored_episodes(config: BenchConfig) -> list[EpisodeResult | None]:
+    """The stored result of each of ``config``'s episodes, in suite order (``None``: not run)."""
+    folder = bench_path(config)
+    return [_read_episode(_episode_file(folder, s)) for s in config.specs()]
+
+
 def is_done(config: BenchConfig, record_first: int = 0) -> bool:
     """Every episode of ``config`` has a stored result (and the first ``record_first`` a
     recording)."""
