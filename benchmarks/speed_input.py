@@ -30,7 +30,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from lbw.bench.runner import BenchConfig, bench
+from lbw.bench.runner import BenchConfig, bench, stored_episodes
 from lbw.control.pid import ControllerConfig, target_speed
 from lbw.data.collect import CollectConfig, collect
 from lbw.data.drive import DriveConfig
@@ -38,6 +38,7 @@ from lbw.data.samples import EGO
 from lbw.data.store import read_dataset
 from lbw.data.torch_dataset import BevDataset, Source
 from lbw.model.checkpoint import load_checkpoint
+from lbw.stats import Outcomes, paired_difference
 from lbw.train.bc import VALIDATION, TrainConfig, Variant, predict, train
 
 DATA = CollectConfig(drive=DriveConfig(town="Town01", minutes=10.0, seed=0))
@@ -48,7 +49,7 @@ STAYED = 0.5  # [m]
 
 
 def candidates(samples: int, seed: int) -> dict[str, TrainConfig]:
-    base = TrainConfig(variant=Variant.EGO, seed=seed, sample_budget=samples)
+    base = TrainConfig(variant=Variant.EGO, seed=seed, sample_budget=samples, speed_input=False)
     return {
         "no speed input (before)": base,
         "speed input (LBC)": replace(base, speed_input=True),
@@ -112,9 +113,19 @@ def main() -> None:
             }
         rows[name] = row
         print(f"  {name}: {row}", file=sys.stderr)
+    base = next(iter(paths))
+    for name, path in paths.items():  # each candidate - the first (no speed input), paired by episode
+        for suite in SUITES if name != base else ():
+            a, b = (_outcomes(p, suite) for p in (path, paths[base]))
+            rows[name][suite]["vs_no_speed"] = paired_difference(a, b)
     print(_markdown(rows), file=sys.stderr)
     if args.json:
         print(json.dumps({"data": DATA.key(), "validation": VALIDATION.key(), "rows": rows}))
+
+
+def _outcomes(model: str, suite: str) -> Outcomes:
+    episodes = stored_episodes(BenchConfig(model=model, suite=suite))
+    return Outcomes.from_seeds([{r.episode: str(r.outcome) == "success" for r in episodes if r is not None}])
 
 
 def _markdown(rows: dict[str, dict]) -> str:
@@ -125,11 +136,16 @@ def _markdown(rows: dict[str, dict]) -> str:
     ]
     for name, r in rows.items():
         reg, dense = r[SUITES[0]], r[SUITES[1]]
+
+        def vs(cell: dict) -> str:
+            d = cell.get("vs_no_speed")
+            return f" ({d['diff']:+.0f} [{d['ci95'][0]:+.0f}, {d['ci95'][1]:+.0f}])" if d else ""
+
         lines.append(
             f"| {name} | {r['val_l1']:.3f} | {r['drive_off_rate']:.2f} ({r['at_rest_drove_off']}) | "
             f"{r['false_start_rate']:.2f} ({r['at_rest_stayed']}) | "
-            f"{reg['success']:.0f} % / {reg['timeout']:.0f} % | "
-            f"{dense['success']:.0f} % / {dense['timeout']:.0f} % |"
+            f"{reg['success']:.0f} % / {reg['timeout']:.0f} %{vs(reg)} | "
+            f"{dense['success']:.0f} % / {dense['timeout']:.0f} %{vs(dense)} |"
         )
     return "\n".join(lines)
 
