@@ -4,6 +4,8 @@ For every bench step of a preset (default ``quick``) it reads the stored episode
 row (variant, or Table 3 row, or reference) and suite: successes, time-outs (and how far they got),
 and collisions by what was hit and where it was in the ego's frame:
 
+- ``oncoming``: a vehicle facing the ego (heading more than 115 degrees off): one in the opposite
+  lane, met by drifting or by cutting a turn across its queue;
 - ``rear-end``: a vehicle ahead (x > 0, |y| < 1.5 m) and the ego faster than it;
 - ``hit from behind``: a vehicle behind (x < 0);
 - ``side``: a vehicle beside (|y| >= 1.5 m), with the ego's lateral deviation from its route;
@@ -32,7 +34,9 @@ from lbw.tables import table3_row
 def collision_kind(c: dict) -> str:
     if c["other_kind"] != "vehicle":
         return c["other_kind"]
-    x, y, _ = c["other_pose"]
+    x, y, dyaw = c["other_pose"]
+    if abs(dyaw) > 2.0:
+        return "oncoming"  # a car facing the ego: in the opposite lane (or a turn cut across it)
     if abs(y) >= 1.5:
         return "side"
     if x < 0:
