@@ -414,7 +414,7 @@ def ablate_cmd(
     tables beside the paper's numbers."""
     import pydantic
 
-    from lbw.artifacts import config_hash, runs_dir
+    from lbw.artifacts import code_version, config_hash, runs_dir
     from lbw.pipeline import AblationSpec, expand, markdown, run_plan, tables
     from lbw.pipeline import preset as get_preset
 
@@ -450,6 +450,7 @@ def ablate_cmd(
         **tables(steps, results),
         "steps": len(steps),
         "wall_s": round(time.perf_counter() - start, 1),
+        "code": code_version(),  # the checkout that assembled the tables (each artifact's meta has its own)
     }
     folder = runs_dir() / "ablations" / config_hash(spec_json, salt="ablation")
     folder.mkdir(parents=True, exist_ok=True)
