@@ -15,6 +15,7 @@ the Town01 development routes:
   50 episodes each), with the time-outs (a car that does not drive off times out).
 
     python benchmarks/speed_input.py --json [--workers 2] [--samples 100000] [--seed 0]
+    python benchmarks/speed_input.py --variant lbw --only "no speed input (before)" "speed input (LBC)" --json
 
 Every step is cached (datasets, models, bench episodes), so a rerun only fills what is missing.
 """
@@ -48,8 +49,8 @@ DROVE_OFF = 2.0  # [m] the expert's position 2.5 s later, ahead of where it stoo
 STAYED = 0.5  # [m]
 
 
-def candidates(samples: int, seed: int) -> dict[str, TrainConfig]:
-    base = TrainConfig(variant=Variant.EGO, seed=seed, sample_budget=samples, speed_input=False)
+def candidates(samples: int, seed: int, variant: Variant = Variant.EGO) -> dict[str, TrainConfig]:
+    base = TrainConfig(variant=variant, seed=seed, sample_budget=samples, speed_input=False)
     return {
         "no speed input (before)": base,
         "speed input (LBC)": replace(base, speed_input=True),
@@ -92,11 +93,18 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--variant", default="ego", choices=[v.value for v in Variant])
+    ap.add_argument("--only", nargs="*", default=None, help="candidate names (default: all)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     collect(DATA)
     collect(VALIDATION)
-    cands = candidates(args.samples, args.seed)
+    cands = candidates(args.samples, args.seed, Variant(args.variant))
+    if args.only:
+        unknown = [n for n in args.only if n not in cands]
+        if unknown:
+            sys.exit(f"unknown candidate(s) {unknown}; choose from {list(cands)}")
+        cands = {n: c for n, c in cands.items() if n in args.only}
     with ProcessPoolExecutor(args.workers) as pool:
         paths = dict(zip(cands, pool.map(_train, cands.values()), strict=True))
     rows = {}
@@ -120,7 +128,11 @@ def main() -> None:
             rows[name][suite]["vs_no_speed"] = paired_difference(a, b)
     print(_markdown(rows), file=sys.stderr)
     if args.json:
-        print(json.dumps({"data": DATA.key(), "validation": VALIDATION.key(), "rows": rows}))
+        print(
+            json.dumps(
+                {"variant": args.variant, "data": DATA.key(), "validation": VALIDATION.key(), "rows": rows}
+            )
+        )
 
 
 def _outcomes(model: str, suite: str) -> Outcomes:
@@ -130,7 +142,7 @@ def _outcomes(model: str, suite: str) -> Outcomes:
 
 def _markdown(rows: dict[str, dict]) -> str:
     lines = [
-        "| ego model (10 min) | val L1 [m] | drive-off rate | false starts | "
+        "| model (10 min) | val L1 [m] | drive-off rate | false starts | "
         "dev-nc-regular success / time-outs | dev-nc-dense success / time-outs |",
         "|---|---|---|---|---|---|",
     ]

@@ -269,7 +269,7 @@ def train_cmd(
     ] = "inferred",
     speed_input: Annotated[
         bool, typer.Option("--speed-input/--no-speed-input", help="Tile the ego speed into the net (LBC)")
-    ] = True,
+    ] = False,
     speed_loss: Annotated[
         float, typer.Option(help="Weight of a speed-prediction head's L1 (CILRS); needs --speed-input")
     ] = 0.0,

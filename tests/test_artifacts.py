@@ -17,8 +17,7 @@ def test_keys_of_existing_configs_do_not_move() -> None:
     # dataset v3 (samples carry their label's cause) moved these on purpose
     assert CollectConfig().key() == "d1f05953efb5681e"
     assert CollectConfig(drive=DriveConfig(minutes=60.0)).key() == "fd3608472d717773"
-    # the speed input became the default in issue 15: every model key moved on purpose
-    assert config_hash(TrainConfig()) == "b85a07e010b9da55"
+    assert config_hash(TrainConfig()) == "84b7e0dc1d961ec4"
 
 
 def test_an_int_given_for_a_float_field_names_the_same_config() -> None:

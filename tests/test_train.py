@@ -164,7 +164,7 @@ def test_validation_is_held_out_town01() -> None:
 
 def test_config_errors() -> None:
     with pytest.raises(ValueError, match="speed input"):
-        TrainConfig(speed_input=False, speed_loss=0.1)
+        TrainConfig(speed_loss=0.1)
     with pytest.raises(ValueError, match="speed_dropout"):
         TrainConfig(speed_input=True, speed_dropout=1.0)
     with pytest.raises(ValueError, match="beta"):

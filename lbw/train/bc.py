@@ -83,9 +83,10 @@ class TrainConfig:
     refurbish: float | None = None  # beta; None = labels as observed
     wp_noise: float = 0.0  # [m] Gaussian noise on the LbW labels
     watched_loss: WatchedLoss = WatchedLoss.INFERRED
-    # ModelConfig.speed_input: on since issue 15 (the paper's state has the speed; with the controller
-    # chosen on the oracle it drove Town01's dev routes best, docs/policy.md)
-    speed_input: bool = True
+    # ModelConfig.speed_input: off. With it, LbW models freeze at rest on Town01's dev routes (30 %
+    # time-outs on dev-nc-regular; the watched cars' standing labels); ego models gain within
+    # noise (docs/policy.md, benchmarks/speed_input.py)
+    speed_input: bool = False
     # [m of waypoint L1 per m/s] weight of the speed head's L1 (CILRS's auxiliary task); > 0 adds the head
     speed_loss: float = field(default=0.0, metadata=OMIT_DEFAULT)
     # probability that a training sample's speed input reads 0 (the network must also drive from the BEV)
