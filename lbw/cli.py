@@ -9,13 +9,16 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Annotated, NoReturn, TypeVar
+from typing import TYPE_CHECKING, Annotated, NoReturn, TypeVar
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from lbw.sim.town_spec import TownFileError
+
+if TYPE_CHECKING:
+    from lbw.pipeline import AblationSpec
 
 app = typer.Typer(
     add_completion=False,
@@ -402,6 +405,21 @@ def bench_cmd(
     _emit({**result.summary(), "failures": result.failures()}, as_json)
 
 
+def _ablation_spec(preset: str | None, spec: Path | None) -> AblationSpec:
+    """The ``AblationSpec`` of ``--preset`` or ``--spec`` (exactly one), or exit 2 naming the problem."""
+    import pydantic
+
+    from lbw.pipeline import AblationSpec
+    from lbw.pipeline import preset as get_preset
+
+    if (preset is None) == (spec is None):
+        _fail("give exactly one of --preset and --spec")
+    try:
+        return get_preset(preset) if preset else AblationSpec.model_validate_json(spec.read_text())  # type: ignore[union-attr]
+    except (ValueError, OSError, pydantic.ValidationError) as exc:
+        _fail(f"bad ablation spec: {exc}")
+
+
 @app.command("ablate")
 def ablate_cmd(
     preset: Annotated[str | None, typer.Option(help="quick | paper")] = None,
@@ -412,20 +430,12 @@ def ablate_cmd(
 ) -> None:
     """Run an ablation plan (collect -> train -> bench, cached per step) and print the paper's
     tables beside the paper's numbers."""
-    import pydantic
-
     from lbw.artifacts import code_version, config_hash, runs_dir
-    from lbw.pipeline import AblationSpec, expand, markdown, run_plan, tables
-    from lbw.pipeline import preset as get_preset
+    from lbw.pipeline import expand, markdown, results_report, run_plan
 
-    if (preset is None) == (spec is None):
-        _fail("give exactly one of --preset and --spec")
+    ablation = _ablation_spec(preset, spec)
     if workers < 1:
         _fail("--workers must be >= 1")
-    try:
-        ablation = get_preset(preset) if preset else AblationSpec.model_validate_json(spec.read_text())  # type: ignore[union-attr]
-    except (ValueError, OSError, pydantic.ValidationError) as exc:
-        _fail(f"bad ablation spec: {exc}")
     steps = expand(ablation)
     start = time.perf_counter()
     with _progress() as bar:
@@ -444,11 +454,13 @@ def ablate_cmd(
     spec_json = ablation.model_dump(mode="json")
     command = f"lbw ablate --preset {preset}" if preset else f"lbw ablate --spec {spec}"
     report = {
-        "preset": preset,
-        "spec": spec_json,
-        "commands": [command + (f" --workers {workers}" if workers != 2 else "")],
-        **tables(steps, results),
-        "steps": len(steps),
+        **results_report(
+            ablation,
+            steps,
+            results,
+            preset_name=preset,
+            commands=[command + (f" --workers {workers}" if workers != 2 else "")],
+        ),
         "wall_s": round(time.perf_counter() - start, 1),
         "code": code_version(),  # the checkout that assembled the tables (each artifact's meta has its own)
     }
@@ -463,6 +475,33 @@ def ablate_cmd(
         else {"steps": len(steps), "wall_s": report["wall_s"], "results": str(folder / "results.json")},
         as_json,
     )
+
+
+@app.command("tables")
+def tables_cmd(
+    preset: Annotated[str | None, typer.Option(help="quick | paper")] = None,
+    spec: Annotated[Path | None, typer.Option(help="An ablation spec as a JSON file")] = None,
+    out: Annotated[Path | None, typer.Option(help="Write the tables' JSON here")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """The tables of a finished ablation, from its stored artifacts alone (nothing runs): the
+    same artifacts give the same bytes. ``lbw tables --preset quick --out docs/results.json``."""
+    from lbw.pipeline import expand, markdown, results_report, stored_results
+
+    ablation = _ablation_spec(preset, spec)
+    steps = expand(ablation)
+    which = f"--preset {preset}" if preset else f"--spec {spec}"
+    try:
+        results = stored_results(steps)
+    except ValueError as exc:
+        _fail(f"{exc}; run `lbw ablate {which}` first")
+    command = f"lbw tables {which}" + (f" --out {out}" if out else "")
+    report = results_report(ablation, steps, results, preset_name=preset, commands=[command])
+    text = json.dumps(report, indent=1) + "\n"
+    if out:
+        out.write_text(text)
+    err.print(markdown(report), highlight=False, markup=False)
+    _emit(report if as_json else {"steps": len(steps), "out": str(out) if out else None}, as_json)
 
 
 @app.command("figure")

@@ -7,9 +7,10 @@ refurbishment depends on the ego model of the same data and seed, and every trai
 depends on the one validation collection, so nothing is computed twice even in parallel.
 
 ``tables(steps, results)`` turns the bench results into the paper's tables, ``markdown`` prints
-them beside the paper's numbers. The same plan has two front ends: ``run_plan`` (``lbw ablate``,
-a local process pool) and the backend's job queue, which stores each step as a job and calls
-``run_step`` in a worker.
+them beside the paper's numbers, and ``results_report`` is the JSON of a finished plan built from
+its stored artifacts alone (``lbw tables``; what ``docs/results.json`` is). The same plan has
+two front ends: ``run_plan`` (``lbw ablate``, a local process pool) and the backend's job queue,
+which stores each step as a job and calls ``run_step`` in a worker.
 """
 
 from __future__ import annotations
@@ -53,7 +54,9 @@ __all__ = [
     "is_done",
     "markdown",
     "preset",
+    "results_report",
     "run_plan",
+    "stored_results",
     "run_step",
     "tables",
 ]
@@ -373,6 +376,58 @@ def run_step(kind: str, params: dict[str, Any], on_progress: Progress | None = N
         return train(train_config(params), data, val=val, on_progress=on_progress).summary()
     result = bench(bench_config(params), record_first=int(params.get("record", 0)), on_progress=on_progress)
     return {**result.summary(), "episode_results": [r.to_json() for r in result.episodes]}
+
+
+def stored_results(steps: list[Step]) -> dict[str, dict[str, Any]]:
+    """Every step's result read from its stored artifact, nothing run; a ``ValueError`` names the
+    steps that are not done."""
+    missing = [s.label for s in steps if not is_done(s)]
+    if missing:
+        shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        raise ValueError(f"{len(missing)} of {len(steps)} steps are not done ({shown})")
+    return {s.key: run_step(str(s.kind), s.params) for s in steps}
+
+
+def results_report(
+    spec: AblationSpec,
+    steps: list[Step],
+    results: dict[str, dict[str, Any]],
+    *,
+    preset_name: str | None,
+    commands: list[str],
+) -> dict[str, Any]:
+    """The JSON of a plan's results: the spec, the tables (with the reference rows and the paired
+    comparisons), every model's validation figures, and the code versions that made the
+    artifacts. Everything in it is read from the artifacts, so the same artifacts give the same
+    bytes."""
+    models = []
+    for s in steps:
+        if s.kind == StepKind.TRAIN and s.key in results:
+            r = results[s.key]
+            models.append(
+                {
+                    "step": s.label,
+                    "key": s.key,
+                    "val_l1": r.get("val_l1"),
+                    "train_samples": r.get("train_samples"),
+                }
+            )
+    made_by = sorted(
+        {
+            f"{c.get('commit') or c.get('package')}{' (dirty)' if c.get('dirty') else ''}"
+            for r in results.values()
+            if isinstance(c := r.get("code"), dict)
+        }
+    )
+    return {
+        "preset": preset_name,
+        "spec": spec.model_dump(mode="json"),
+        "commands": commands,
+        **tables(steps, results),
+        "models": models,
+        "steps": len(steps),
+        "artifact_code": made_by,  # the checkouts that collected, trained and benchmarked
+    }
 
 
 _PRIORITY = {StepKind.COLLECT: 0, StepKind.TRAIN: 1, StepKind.BENCH: 2}

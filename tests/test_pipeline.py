@@ -85,6 +85,14 @@ def test_tiny_plan_runs_end_to_end_and_fills_the_tables(tmp_path, monkeypatch) -
     assert seen.count("done") == len(steps)
     bench = [results[s.key] for s in steps if s.kind == StepKind.BENCH]
     assert len(bench) == 4 and all(r["episodes"] == 1 and len(r["episode_results"]) == 1 for r in bench)
+    by_table = {
+        (s.tags["table"], s.tags.get("variant")): results[s.key] for s in steps if s.kind == StepKind.BENCH
+    }
+    references = [by_table[r, r]["episode_results"] for r in ("expert", "oracle")]
+    for learned in (by_table["table1", "ego"], by_table["table1", "lbw"]):
+        # each model drove its own episode: none reused a reference's (a bench key without the
+        # model gives the learned models the oracle's folder: both go through the controller)
+        assert all(learned["episode_results"] != episodes for episodes in references)
     table = tables(steps, results)
     assert set(table["table1"]) == {"ego", "lbw"}
     cell = table["table1"]["ego"]["0.1"]["nc-empty"]
@@ -106,6 +114,18 @@ def test_tiny_plan_runs_end_to_end_and_fills_the_tables(tmp_path, monkeypatch) -
     written = json.loads(out.read_text())
     assert written["table1"] == table["table1"] and written["expert"] == table["expert"]
     assert written["oracle"] == table["oracle"] and written["comparisons"] == table["comparisons"]
+    # lbw tables: the same tables from the stored artifacts alone, the same bytes every time
+    rebuilt, written_bytes = tmp_path / "tables.json", []
+    for _ in range(2):
+        result = CliRunner().invoke(app, ["tables", "--spec", str(spec_file), "--out", str(rebuilt)])
+        assert result.exit_code == 0, result.output
+        written_bytes.append(rebuilt.read_bytes())
+    assert written_bytes[0] == written_bytes[1]
+    report = json.loads(rebuilt.read_text())
+    assert report["table1"] == table["table1"] and report["comparisons"] == table["comparisons"]
+    assert report["commands"] == [f"lbw tables --spec {spec_file} --out {rebuilt}"]
+    assert [m["step"] for m in report["models"]] == [s.label for s in steps if s.kind == StepKind.TRAIN]
+    assert report["artifact_code"] and "wall_s" not in report
 
 
 def test_ablate_cli_errors(tmp_path) -> None:
@@ -116,3 +136,13 @@ def test_ablate_cli_errors(tmp_path) -> None:
     assert result.exit_code == 2 and "budgets" in result.output
     result = runner.invoke(app, ["ablate"])
     assert result.exit_code == 2 and "exactly one of --preset and --spec" in result.output
+
+
+def test_tables_refuses_an_ablation_that_has_not_run(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("LBW_RUNS_DIR", str(tmp_path))
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps(TINY))
+    out = tmp_path / "results.json"
+    result = CliRunner().invoke(app, ["tables", "--spec", str(spec), "--out", str(out)])
+    assert result.exit_code == 2 and "steps are not done" in result.output
+    assert "lbw ablate --spec" in result.output and not out.exists()

@@ -115,6 +115,7 @@ class BenchResult:
             "seed": m["config"]["seed"],
             **m["summary"],
             "wall_s": m["wall_s"],
+            "code": m.get("code"),
             "path": str(self.path),
             "recordings": str(self.path / "recordings") if any(r.recording for r in self.episodes) else None,
             "reused": self.reused,

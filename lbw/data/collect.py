@@ -66,6 +66,7 @@ class CollectResult:
             "lbw_hidden_true_cause": m["causes"]["lbw_hidden_true_cause"],
             "lbw_ahead_perceived": m["causes"]["lbw_ahead_perceived"],
             "wall_s": m["wall_s"]["total"],
+            "code": m.get("code"),
             "bytes": m["data_bytes"],
             "reused": self.reused,
         }

@@ -148,6 +148,7 @@ class TrainResult:
             "samples_per_s": m["samples_per_s"],
             "wall_s": m["wall_s"],
             "val_l1": m["val"]["l1"] if m["val"] else None,
+            "code": m.get("code"),
             "reused": self.reused,
         }
 
