@@ -81,3 +81,33 @@ def test_pool_progress_counts_only_this_runs_episodes(tmp_path, monkeypatch) -> 
     config = BenchConfig(model="expert", suite="nc-empty", episodes=2, max_seconds=2.0)
     bench(config, workers=2, on_progress=lambda f, m: seen.append(f))
     assert seen[0] == 0.0 and seen[-1] == 1.0 and max(seen) <= 1.0
+
+
+def test_the_bench_key_names_the_model_by_its_content(tmp_path, model_file) -> None:
+    torch.manual_seed(1)
+    bev = BevConfig()
+    other = save_checkpoint(
+        tmp_path / "other", WaypointNet(ModelConfig.for_bev(bev)), bev, {"variant": "test"}
+    )
+    copy = tmp_path / "copy.pt"
+    copy.write_bytes(model_file.read_bytes())
+
+    def key(model) -> str:
+        return BenchConfig(model=str(model), suite="nc-regular").key()
+
+    keys = {key(model_file), key(other), key("expert"), key("oracle")}
+    assert len(keys) == 4  # two checkpoints, the expert and the oracle: four folders
+    assert key(copy) == key(model_file)  # a copied model keeps its results
+    base = BenchConfig(model="expert", suite="nc-regular")
+    assert (
+        len(
+            {
+                base.key(),
+                BenchConfig("expert", "nc-dense").key(),
+                BenchConfig("expert", "nc-regular", seed=1).key(),
+                BenchConfig("expert", "nc-regular", town="Town01").key(),
+            }
+        )
+        == 4
+    )
+    assert BenchConfig("expert", "nc-regular", episodes=3).key() == base.key()  # first N share

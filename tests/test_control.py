@@ -205,7 +205,9 @@ def test_learned_agent_batches_episodes_and_is_deterministic() -> None:
     batched = run_episodes(specs, agent, batch=3, max_seconds=3.0)
     single = [run_episode(s, agent, max_seconds=3.0) for s in specs]
     assert [r.to_json() for r in batched] == [r.to_json() for r in single]
-    assert all(r.steps == 30 or r.outcome != Outcome.TIMEOUT for r in batched)
+    timed_out = [r for r in batched if r.outcome == Outcome.TIMEOUT]
+    assert timed_out, [r.reason for r in batched]  # an untrained model reaches no goal in 3 s
+    assert all(r.steps == 30 and r.sim_seconds == pytest.approx(3.0) for r in timed_out)
 
 
 def test_learned_agent_sees_only_its_perception() -> None:

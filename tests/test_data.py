@@ -12,13 +12,13 @@ import torch
 
 import lbw
 from lbw.data.collect import CollectConfig, collect
-from lbw.data.drive import DriveConfig
+from lbw.data.drive import DriveConfig, drive
 from lbw.data.hidden import Cause, hidden_cause_rows
 from lbw.data.samples import EGO, LBW
 from lbw.data.store import DATA_FILE, META_FILE, DatasetError, read_dataset
 from lbw.data.torch_dataset import AugmentConfig, BevDataset
-from lbw.geometry import local_to_world
-from lbw.sim.world import Traffic
+from lbw.geometry import local_to_world, world_to_local
+from lbw.sim.world import DT, Traffic
 
 CFG = CollectConfig(drive=DriveConfig(town="Town01", minutes=0.25, seed=3, traffic=Traffic.DENSE))
 
@@ -40,6 +40,9 @@ def test_collect_stores_samples_meta_and_is_reused(collected, monkeypatch) -> No
     c = meta["counts"]
     assert c["frames"] == 150 and c["ego_samples"] == 150 - 25 and c["lbw_samples"] > 0
     assert set(meta["estimation"]) >= {"command_accuracy", "speed_mae", "waypoint_ade", "bev_iou_visible"}
+    est = meta["estimation"]  # floors on a real drive (docs/data.md: 0.994, 0.205 m/s, 0.110 m on 10 min)
+    assert est["command_accuracy"] >= 0.95 and est["speed_mae"] <= 0.3 and est["waypoint_ade"] <= 0.25, est
+    assert est["bev_iou_visible"] >= 0.6, est  # this drive: 0.987, 0.153 m/s, 0.115 m, 0.824
     assert meta["data_bytes"] == (collected.path / DATA_FILE).stat().st_size
     assert meta["code"]["package"] == lbw.__version__ and "commit" in meta["code"]
     again = collect(CFG)
@@ -75,6 +78,24 @@ def test_samples_are_consistent(collected) -> None:
     rows = hidden_cause_rows(data)
     assert (rows.rows == lbw).all() and (rows.hidden_cause == (s.hidden_cause & lbw)).all()
     assert (rows.braking == rows.hidden_cause | rows.perceived_cause).all()
+
+
+def test_labels_are_the_simulators_future_half_a_second_apart(collected) -> None:
+    """Every label's waypoint k is where the simulator had that car (k + 1) x 0.5 s later, seen
+    from where it was: built here from the drive's truth, not from anything the extraction
+    computed (its ``true_waypoints`` come from the same frame steps as the labels)."""
+    _, truth = drive(CFG.drive)  # the same drive again: deterministic
+    s = read_dataset(collected.path).samples
+    steps = round(0.5 / DT) * np.arange(1, s.waypoints.shape[1] + 1)
+    for source, tolerance in ((EGO, 0.05), (LBW, 0.5)):  # the ego knows its path; tracks are noisy
+        m = np.flatnonzero((s.source == source) & s.truth_valid & (s.true_speed > 2.0))
+        assert len(m) > 20
+        v, t = s.true_index[m], s.frame[m]
+        future = truth.pose[t[:, None] + steps[None, :], v[:, None], :2]
+        here = truth.pose[t, v]
+        expected = world_to_local(future.astype(np.float64), here.astype(np.float64))
+        err = np.linalg.norm(s.waypoints[m] - expected, axis=-1)
+        assert np.median(err) < tolerance, (source, np.median(err, axis=0))
 
 
 def _copy(src: Path, dst: Path) -> Path:

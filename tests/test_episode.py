@@ -71,3 +71,29 @@ def test_episode_results_round_trip_with_their_records() -> None:
     again = EpisodeResult(**d)
     assert again.collision_events == run.result().collision_events
     assert set(again.turn_deviation) == {"left", "right"}
+
+
+def _near_the_goal(run: EpisodeRun, metres: float) -> None:
+    """Put the ego on its route ``metres`` before the goal, at rest, heading along the route."""
+    r = run.route
+    along = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(r.xy, axis=0), axis=1))]
+    i = int(np.searchsorted(along, along[-1] - metres))
+    run.world.pose[0] = (*r.xy[i], r.yaw[i])
+    run.world.speed[0] = 0.0
+    run.world.routes.progress[0] = i  # the route's progress follows the car only a few points a step
+
+
+@pytest.mark.parametrize("radius, reached", [(5.0, False), (20.0, True)])
+def test_the_suites_success_radius_decides_when_the_goal_is_reached(monkeypatch, radius, reached) -> None:
+    from dataclasses import replace
+
+    from lbw.bench import suites
+
+    monkeypatch.setitem(suites.SUITES, "nc-empty", replace(suites.SUITES["nc-empty"], success_radius=radius))
+    run = EpisodeRun(EpisodeSpec("nc-empty", "Town02", 0, 0))
+    _near_the_goal(run, 12.0)
+    for _ in range(3):
+        if run.step(BRAKE):
+            break
+    result = run.result()
+    assert (result.outcome == Outcome.SUCCESS) == reached, result.reason

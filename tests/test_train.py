@@ -92,6 +92,33 @@ def test_refurbishment_limits(data) -> None:
         assert torch.allclose(ds[i]["waypoints"], torch.from_numpy(ego[np.searchsorted(rows, ds.rows[i])]))
 
 
+def test_a_refurbished_model_trains_on_the_refurbished_labels(data, monkeypatch) -> None:
+    """What the training loop is given: the LbW labels blended with the ego model's predictions
+    (refurbished_labels, checked on its own above), the ego labels as they were."""
+    from lbw.train import bc
+
+    cfg = replace(FAST, variant=Variant.LBW_LATE, refurbish=0.25, wp_noise=0.5, epochs=1, seed=4)
+    seen: list[np.ndarray] = []
+    fit = bc._fit
+    monkeypatch.setattr(
+        bc,
+        "_fit",
+        lambda model, dataset, *a: (seen.append(dataset.waypoints.copy()), fit(model, dataset, *a))[1],
+    )
+    assert not train(cfg, data).reused
+    (trained_on,) = seen[-1:]
+    bev = dataset_bev(data)
+    observed = BevDataset(
+        data, cfg.variant.source, cfg.augment, cfg.wp_noise, cfg.seed, bev, keep_stopped=cfg.keep_stopped
+    )
+    ego = load_checkpoint(train(cfg.ego_stage(), data).checkpoint).model
+    rows, expected = refurbished_labels(ego, observed, 0.25, torch.device("cpu"))
+    assert len(rows) > 0 and np.allclose(trained_on[rows], expected, atol=1e-5)
+    assert not np.allclose(trained_on[rows], observed.waypoints[rows], atol=1e-3)
+    others = np.setdiff1d(np.arange(len(trained_on)), rows)
+    assert np.array_equal(trained_on[others], observed.waypoints[others])
+
+
 def test_refurbished_training_reuses_the_ego_model(data) -> None:
     cfg = replace(FAST, variant=Variant.LBW_LATE, refurbish=0.5, wp_noise=0.5, epochs=1)
     result = train(cfg, data)

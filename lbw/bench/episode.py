@@ -97,7 +97,10 @@ class EpisodeRun:
         self.route = route_for(town, route_spec)
         self.seed = 1000 * spec.traffic_seed + spec.route
         self.world = World(
-            WorldConfig(town=spec.town, traffic=suite.traffic, seed=self.seed),
+            # the world decides when the goal is reached: by the suite's radius, the one rule
+            WorldConfig(
+                town=spec.town, traffic=suite.traffic, seed=self.seed, goal_radius=suite.success_radius
+            ),
             ego_route=self.route,
             town=town,
         )

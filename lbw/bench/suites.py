@@ -44,7 +44,7 @@ class Suite:
     timeout_speed: float  # [m/s] time-out = route length / this + timeout_extra
     timeout_extra: float  # [s]
     default_town: str
-    success_radius: float = 5.0  # [m]
+    success_radius: float = 5.0  # [m] the episode's world ends it within this of the goal
     traffic_seeds: tuple[int, ...] = TRAFFIC_SEEDS  # each route runs once under each
 
     def timeout(self, route_length: float) -> float:
