@@ -11,8 +11,10 @@ and collisions by what was hit and where it was in the ego's frame:
 - ``side``: a vehicle beside (|y| >= 1.5 m), with the ego's lateral deviation from its route;
 - ``pedestrian`` / ``static``.
 
-It also gives the ego's mean speed at its collisions and the share of collisions with the ego more
-than 1 m off its route (cutting a turn, drifting). Nothing is rerun.
+It also gives the ego's mean speed at its collisions, the share of collisions with the ego more
+than 1 m off its route (cutting a turn, drifting), and the largest lateral deviation from the
+route in each left / right turn driven through (median and p90 over turns, the measure the
+controller was chosen by on Town01; docs/policy.md). Nothing is rerun.
 
     python benchmarks/failure_analysis.py [--preset quick] --json
 """
@@ -44,6 +46,18 @@ def collision_kind(c: dict) -> str:
     return "rear-end" if c["ego_speed"] > (c["other_speed"] or 0.0) else "front, ego slower"
 
 
+def turn_summary(dev: list[float]) -> dict | None:
+    """Median and p90 [m] of the largest deviation per turn (a wrong turn leaves the route by tens
+    of metres, so not the mean), and how many turns."""
+    if not dev:
+        return None
+    return {
+        "median": round(float(np.median(dev)), 3),
+        "p90": round(float(np.percentile(dev, 90)), 3),
+        "turns": len(dev),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", default="quick")
@@ -57,6 +71,7 @@ def main() -> None:
             "ego_speed": [],
             "off_route": 0,
             "timeout_completion": [],
+            "turns": {"left": [], "right": []},
         }
     )
     for step in expand(preset(args.preset)):
@@ -78,6 +93,8 @@ def main() -> None:
             assert r is not None
             cell["episodes"] += 1
             cell["outcomes"][str(r.outcome)] += 1
+            for side in ("left", "right"):
+                cell["turns"][side] += r.turn_deviation.get(side, [])
             if str(r.outcome) == "timeout":
                 cell["timeout_completion"].append(r.route_completion)
             for c in r.collision_events[:1]:  # what ended (NoCrash) or first marred (OB) the episode
@@ -96,6 +113,10 @@ def main() -> None:
             "timeout_route_completion": round(float(np.mean(c["timeout_completion"])), 3)
             if c["timeout_completion"]
             else None,
+            **{
+                f"{side}_turn_deviation_m": turn_summary(dev)
+                for side, dev in c["turns"].items()
+            },
         }
     for suite, rows in out.items():
         print(f"\n{suite}", file=sys.stderr)
