@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: serve demo test test-fast test-slow lint bench clean
+.PHONY: serve demo test test-fast test-slow lint bench mutate clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -39,6 +39,12 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/pip install -q -c constraints.txt -e '.[dev,bench]'
 	$(BIN)/python benchmarks/sim_speed.py --json
+
+# mutation testing of the modules in pyproject's [tool.mutmut] (docs/testing.md); not run by CI
+mutate: $(STAMP)
+	$(BIN)/pip install -q -c constraints.txt -e '.[dev,mutate]'
+	$(BIN)/mutmut run --max-children 2
+	$(BIN)/mutmut results
 
 clean:
 	rm -rf $(VENV)

@@ -61,3 +61,19 @@ def test_rates_follow_their_outcome_when_the_mix_changes() -> None:
 def test_no_episodes_and_no_distance_give_no_per_km_figure() -> None:
     assert summarize([])["success_rate"] == 0.0
     assert summarize([_episode(0, Outcome.TIMEOUT, 0.0, 0.0)])["collisions_per_km"] is None
+
+
+def test_figures_are_rounded_as_stored() -> None:
+    """The summary is what bench meta files store: rates to 4 places, km and per-km to 3."""
+    s = summarize(
+        [
+            _episode(0, Outcome.SUCCESS, 0.12345, 1.0),
+            _episode(1, Outcome.TIMEOUT, 0.0, 0.123456),
+            _episode(2, Outcome.COLLISION, 0.0, 0.5, collisions={"collision_static": 1}),
+        ]
+    )
+    assert (s["success_rate"], s["timeout_rate"], s["collision_rate"]) == (0.3333, 0.3333, 0.3333)
+    assert s["km_driven"] == 0.123 and s["collisions_per_km"] == 8.1  # 1 / 0.12345 = 8.1004
+    assert s["route_completion"] == 0.5412  # (1 + 0.123456 + 0.5) / 3
+    empty = summarize([])
+    assert (empty["episodes"], empty["route_completion"], empty["km_driven"]) == (0, 0.0, 0.0)
