@@ -35,7 +35,7 @@ from lbw.data.drive import DriveConfig
 from lbw.sim.town_spec import TownFileError, town_path
 from lbw.sim.world import Traffic
 from lbw.tables import markdown, tables
-from lbw.train.bc import VALIDATION, TrainConfig, Variant, model_dir, model_key_for
+from lbw.train.bc import VALIDATION, TrainConfig, Variant, model_dir, model_key_for, stored_model
 
 Progress = Callable[[float, str], None]
 DATA_SEED = 0  # one dataset per budget; the training seed varies, the data does not (PROTOCOL.md)
@@ -371,6 +371,8 @@ def run_step(kind: str, params: dict[str, Any], on_progress: Progress | None = N
     if kind == StepKind.COLLECT:
         return collect(collect_config(params), on_progress=on_progress).summary()
     if kind == StepKind.TRAIN:
+        if (stored := stored_model(_train_key(params))) is not None:
+            return stored.summary()  # reused: no need to read the datasets
         data = read_dataset(dataset_path(collect_config(params["data"])))
         val = read_dataset(dataset_path(VALIDATION)) if params["validate"] else None
         return train(train_config(params), data, val=val, on_progress=on_progress).summary()

@@ -173,6 +173,18 @@ def model_dir(key: str) -> Path:
     return runs_dir() / "models" / key
 
 
+def stored_model(key: str) -> TrainResult | None:
+    """The model stored under ``key`` (its meta and its weights), or ``None`` when it is not all
+    there or its meta cannot be read (training again replaces such a folder)."""
+    path = model_dir(key)
+    if not ((path / "meta.json").is_file() and (path / MODEL_FILE).is_file()):
+        return None
+    try:
+        return TrainResult(path, json.loads((path / "meta.json").read_text()), reused=True)
+    except json.JSONDecodeError:
+        return None
+
+
 def dataset_bev(data: StoredDataset) -> BevConfig:
     return BevConfig(**data.meta["config"]["bev"])
 
@@ -253,11 +265,8 @@ def train(
     """Train (or reuse) the model of ``cfg`` on ``data``; ``val``'s ego samples give ``val_l1``."""
     key = model_key(cfg, data, val)
     path = model_dir(key)
-    if (path / "meta.json").is_file() and (path / MODEL_FILE).is_file():
-        try:
-            return TrainResult(path, json.loads((path / "meta.json").read_text()), reused=True)
-        except json.JSONDecodeError:
-            pass  # an unreadable folder is replaced below
+    if (stored := stored_model(key)) is not None:
+        return stored
     report = on_progress or (lambda f, m: None)
     dev = resolve_device(device)
     t0 = time.perf_counter()
