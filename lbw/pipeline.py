@@ -356,9 +356,9 @@ def is_done(step: Step) -> bool:
     if step.kind == StepKind.COLLECT:
         return (dataset_path(collect_config(step.params)) / "meta.json").is_file()
     if step.kind == StepKind.TRAIN:
-        return (model_dir(step.key) / "meta.json").is_file()
+        return stored_model(step.key) is not None  # the rule train() reuses a model by
     cfg = bench_config(step.params)
-    trained = cfg.model in REFERENCES or (model_dir(_train_key(step.params["model"])) / "meta.json").is_file()
+    trained = cfg.model in REFERENCES or stored_model(_train_key(step.params["model"])) is not None
     return trained and bench_done(cfg, int(step.params.get("record", 0)))
 
 

@@ -126,6 +126,12 @@ def test_tiny_plan_runs_end_to_end_and_fills_the_tables(tmp_path, monkeypatch) -
     assert report["commands"] == [f"lbw tables --spec {spec_file} --out {rebuilt}"]
     assert [m["step"] for m in report["models"]] == [s.label for s in steps if s.kind == StepKind.TRAIN]
     assert report["artifact_code"] and "wall_s" not in report
+    # a model folder without its weights is not done: lbw tables says so and trains nothing
+    weights = next(tmp_path.glob("models/*/model.pt"))
+    weights.unlink()
+    result = CliRunner().invoke(app, ["tables", "--spec", str(spec_file)])
+    assert result.exit_code == 2 and "2 of 7 steps are not done (train" in result.output  # and its bench
+    assert not weights.exists()
 
 
 def test_ablate_cli_errors(tmp_path) -> None:
