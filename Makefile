@@ -45,6 +45,7 @@ mutate: $(STAMP)
 	$(BIN)/pip install -q -c constraints.txt -e '.[dev,mutate]'
 	$(BIN)/mutmut run --max-children 2
 	$(BIN)/mutmut results
+	$(BIN)/python scripts/mutation_report.py
 
 clean:
 	rm -rf $(VENV)
