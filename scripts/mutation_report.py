@@ -112,8 +112,8 @@ def markdown(rows: list[dict]) -> str:
         )
     t = dict(total)
     lines.append(
-        f"| **all** | {t['mutants']:,} | {t['killed'] + t['timeout']:,} | {t['survived']} | {t['no_tests']} | "
-        f"**{score(t):.1f} %** | {t['equivalent']} | {t['cosmetic']} | {t['covered']} |"
+        f"| **all** | {t['mutants']:,} | {t['killed'] + t['timeout']:,} | {t['survived']} | "
+        f"{t['no_tests']} | **{score(t):.1f} %** | {t['equivalent']} | {t['cosmetic']} | {t['covered']} |"
     )
     return "\n".join(lines)
 
