@@ -24,7 +24,15 @@ from lbw.stats import Outcomes, cell_summary, excludes_zero, merge_runs, paired_
 if TYPE_CHECKING:
     from lbw.pipeline import Step
 
-SUITE_NAMES = {"nc-regular": "NC-R", "nc-dense": "NC-D", "ob": "OB", "nc-empty": "NC-E"}
+SUITE_NAMES = {
+    "nc-regular": "NC-R",
+    "nc-dense": "NC-D",
+    "ob": "OB",
+    "nc-empty": "NC-E",
+    "t3-nc-regular": "T3 NC-R",
+    "t3-nc-dense": "T3 NC-D",
+    "t3-ob": "T3 OB",
+}
 VARIANT_NAMES = {
     "ego": "Ego",
     "lbw": "LbW",
@@ -124,7 +132,7 @@ def success_cell(rates: list[float]) -> dict[str, Any]:
     pct = [100.0 * r for r in rates]
     mean = sum(pct) / len(pct)
     std = (sum((p - mean) ** 2 for p in pct) / len(pct)) ** 0.5
-    return {"mean": round(mean, 1) + 0.0, "std": round(std, 1) + 0.0, "n": len(pct), "ci95": None}
+    return {"mean": round(mean, 1), "std": round(std, 1), "n": len(pct), "ci95": None}
 
 
 class SampleSet(NamedTuple):

@@ -79,6 +79,9 @@ def report() -> tuple[list[dict], list[str]]:
             for m in missing
         ]
         problems += [f"{m}: has a verdict but did not survive (delete the line)" for m in stale]
+        unrun = sum(c is None for c in codes.values())
+        if unrun:
+            problems.append(f"{module}: {unrun} mutant(s) not run (run `make mutate` to the end)")
         kinds = Counter(judged[m][0] for m in open_ if m in judged)
         rows.append(
             {

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from lbw.bench.episode import Outcome, run_episode
 from lbw.bench.suites import (
     SUITES,
     EpisodeSpec,
+    RouteSpec,
     SuiteError,
     get_suite,
     load_routes,
@@ -92,3 +94,69 @@ def test_every_route_is_drivable_by_the_expert(town: str, suite: str) -> None:
         if spec.traffic_seed == 0 and (r := run_episode(spec)).outcome != Outcome.SUCCESS
     ]
     assert failures == [] if suite == "nc-empty" else len(failures) <= 1, failures
+
+
+def test_route_file_errors_name_the_file_and_what_is_wrong(tmp_path, monkeypatch) -> None:
+    path = tmp_path / "Mine.routes.json"
+    monkeypatch.setattr("lbw.bench.suites.routes_path", lambda town: path)
+    with pytest.raises(SuiteError, match=f"no routes file for town 'Mine' \\(expected {path}\\)"):
+        load_routes("Mine", "nocrash")
+    path.write_text("{not json")
+    with pytest.raises(SuiteError, match=f"{path}: not valid JSON"):
+        load_routes("Mine", "nocrash")
+    for header in ({"format": "lbw-routes", "version": 2}, {"format": "other", "version": 1}):
+        path.write_text(json.dumps(header))
+        with pytest.raises(SuiteError, match=f"{path}: expected format 'lbw-routes' version 1"):
+            load_routes("Mine", "nocrash")
+    path.write_text(json.dumps({"format": "lbw-routes", "version": 1}))
+    with pytest.raises(SuiteError, match=r"no route set 'nocrash' \(has \)"):
+        load_routes("Mine", "nocrash")
+    routes = {
+        "a": [{"start": [1, 2, 0.5], "goal": [3, 4, 1.5]}, {"start": [5, 6, 0], "goal": [7, 8, 0]}],
+        "b": [],
+    }
+    path.write_text(json.dumps({"format": "lbw-routes", "version": 1, "routes": routes}))
+    with pytest.raises(SuiteError, match=r"no route set 'c' \(has a, b\)"):
+        load_routes("Mine", "c")
+    specs = load_routes("Mine", "a")
+    assert [(r.index, r.start, r.goal) for r in specs] == [
+        (0, (1, 2, 0.5), (3, 4, 1.5)),
+        (1, (5, 6, 0), (7, 8, 0)),
+    ]
+
+
+def test_an_unknown_suite_lists_the_suites() -> None:
+    with pytest.raises(SuiteError) as err:
+        get_suite("nc-x")
+    assert str(err.value).endswith("available: " + ", ".join(SUITES))
+
+
+def test_a_suites_episodes_are_route_major_under_its_traffic_seeds() -> None:
+    suite = get_suite("nc-regular")
+    episodes = suite_episodes(suite, "Town01")
+    seeds = list(suite.traffic_seeds)
+    assert len(episodes) == 25 * len(seeds)
+    assert episodes[: len(seeds) + 1] == [EpisodeSpec("nc-regular", "Town01", 0, s) for s in seeds] + [
+        EpisodeSpec("nc-regular", "Town01", 1, seeds[0])
+    ]
+
+
+def test_a_stored_heading_picks_the_lane_of_a_two_way_road() -> None:
+    """On the centre line of a two-way road both lanes are as near: the stored yaw decides, for the
+    start and for the goal."""
+    town = load_town("Town01")
+    spec = load_routes("Town01", "nocrash")[0]
+
+    def on_centre(pose: tuple[float, float, float], heading: float) -> tuple[float, float, float]:
+        x, y, yaw = pose
+        half = town.lane_width / 2  # towards the oncoming lane (left of the heading)
+        return (x - np.sin(yaw) * half, y + np.cos(yaw) * half, heading)
+
+    def agrees(a: float, b: float) -> bool:
+        return abs((a - b + np.pi) % (2 * np.pi) - np.pi) < np.pi / 3
+
+    for flip in (0.0, np.pi):
+        start = on_centre(spec.start, spec.start[2] + flip)
+        assert agrees(float(route_for(town, RouteSpec(0, start, spec.goal)).yaw[0]), start[2])
+        goal = on_centre(spec.goal, spec.goal[2] + flip)
+        assert agrees(float(route_for(town, RouteSpec(0, spec.start, goal)).yaw[-1]), goal[2])
