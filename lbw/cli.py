@@ -590,26 +590,16 @@ def view(
         server.httpd.server_close()
 
 
-@app.command("serve")
-def serve_cmd(
-    host: Annotated[str | None, typer.Option(help="Address to bind (default 127.0.0.1, LBW_HOST)")] = None,
-    port: Annotated[int | None, typer.Option(help="Port (default 8000, LBW_PORT)")] = None,
-    workers: Annotated[
-        int | None, typer.Option(help="Jobs run at once (default: the number of cores, LBW_WORKERS)")
-    ] = None,
-    access_log: Annotated[
-        bool | None,
-        typer.Option("--access-log/--no-access-log", help="Log every request (default off, LBW_ACCESS_LOG)"),
-    ] = None,
-) -> None:
-    """The service: REST API (OpenAPI at /docs), job workers and the dashboard, until Ctrl-C."""
-    if workers is not None and workers < 0:
-        _fail("--workers must be >= 0")
-    # Imported here, not at the top: lbw imports nothing from backend (DESIGN.md section 1);
-    # the service is loaded only when this command runs.
-    from backend.main import serve
+def _plugin_commands() -> None:
+    """Commands that other installed packages register under the ``lbw.commands`` entry-point
+    group: the service adds ``lbw serve`` (``backend.cli``), and lbw imports nothing from it."""
+    from importlib.metadata import entry_points
 
-    serve(host=host, port=port, workers=workers, access_log=access_log)
+    for ep in entry_points(group="lbw.commands"):
+        app.command(ep.name)(ep.load())
+
+
+_plugin_commands()
 
 
 def main() -> None:  # pragma: no cover

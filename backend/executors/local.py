@@ -20,7 +20,7 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-from backend.executors import Outcome
+from backend.executors.base import Outcome
 
 log = logging.getLogger(__name__)
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from backend.errors import ExecutorError
-from backend.executors import Outcome
+from backend.executors.base import Outcome
 
 log = logging.getLogger(__name__)
 

@@ -25,7 +25,8 @@ from shapely.geometry import LineString, MultiPolygon, Point, Polygon, box
 from shapely.ops import unary_union
 
 from lbw.geometry import offset_polyline, polyline_lengths, resample_polyline, wrap_angle
-from lbw.sim.town import (
+from lbw.sim.town_spec import NodeSpec, RoadSpec, TownFileError, TownSpec
+from lbw.sim.town_types import (
     Crossing,
     Junction,
     JunctionKind,
@@ -36,7 +37,6 @@ from lbw.sim.town import (
     Town,
     TownGrid,
 )
-from lbw.sim.town_spec import NodeSpec, RoadSpec, TownFileError, TownSpec
 
 SAMPLE = 0.5  # [m] lane point spacing
 CROSSWALK_WIDTH = 3.0  # [m]
