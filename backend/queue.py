@@ -11,6 +11,7 @@ stopped heart-beating goes back to ``queued`` (until ``max_attempts`` claims) or
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from enum import StrEnum
@@ -152,7 +153,8 @@ def heartbeat(
         return Signal.LOST
     job.heartbeat = utcnow()
     if progress is not None:
-        job.progress = min(max(float(progress), 0.0), 1.0)
+        value = float(progress)
+        job.progress = min(max(value, 0.0), 1.0) if math.isfinite(value) else job.progress
     if message is not None:
         job.message = message[:500]
     if pid is not None:
@@ -271,7 +273,10 @@ def fail_dependants(session: Session, job: Job) -> list[Job]:
 
 
 def succeed_same_key(session: Session, job: Job) -> list[Job]:
-    """Queued jobs of the same step as the succeeded ``job`` succeed too, without running."""
+    """Queued jobs of the same step as the succeeded ``job`` succeed too, without running. A job
+    without a key is the same step as no other."""
+    if job.key is None:
+        return []
     rows = session.exec(
         select(Job).where(Job.key == job.key, Job.id != job.id, Job.status == JobStatus.QUEUED)
     ).all()

@@ -281,6 +281,10 @@ def test_heartbeats_stamp_clamp_and_cut(engine) -> None:
     with write_session(engine) as s:
         queue.heartbeat(s, job.id, "w", progress=-0.3)
     assert (_get(engine, job.id).progress, _get(engine, job.id).message) == (0.0, "x" * 500)
+    with write_session(engine) as s:
+        queue.heartbeat(s, job.id, "w", progress=0.4)
+        queue.heartbeat(s, job.id, "w", progress=float("nan"))  # not a progress: the last one stays
+    assert _get(engine, job.id).progress == 0.4
 
 
 def test_only_the_owner_of_a_running_job_beats_finishes_or_fails_it(engine) -> None:
@@ -551,6 +555,14 @@ def test_succeed_same_key_completes_only_the_queued_twins(engine) -> None:
         JobStatus.CANCELLED,
         JobStatus.QUEUED,
     ]
+
+
+def test_a_job_without_a_key_has_no_twins(engine) -> None:
+    with write_session(engine) as s:
+        ids = [queue.enqueue(s, kind=JobKind.TRAIN, params={}, key=None).id for _ in range(3)]
+    with write_session(engine) as s:
+        assert queue.succeed_same_key(s, s.get(Job, ids[0])) == []
+    assert [_get(engine, i).status for i in ids] == [JobStatus.QUEUED] * 3
 
 
 def test_find_succeeded_takes_the_latest_success_of_the_step(engine) -> None:
