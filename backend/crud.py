@@ -201,7 +201,7 @@ def _tables(ablation: Ablation, jobs: Sequence[Job]) -> dict[str, Any] | None:
             for j in jobs
             if j.status == JobStatus.SUCCEEDED and j.key and j.result is not None
         }
-        return pipeline.tables([s for s in plan if s.key in results], results)
+        return pipeline.tables(pipeline.bench_rows(plan, results))
     except Exception:  # a table that cannot be built must not lose the jobs' results
         log.exception("ablation %s: tables failed", ablation.id)
         return None
@@ -298,9 +298,7 @@ def record_bench(session: Session, job: Job, result: dict[str, Any]) -> BenchRes
         raise ValueError(f"job {job.id} has no step key: only bench steps record results")
     tags = job.tags
     suite = tags.get("suite") or result.get("suite") or ""
-    table = tags.get("table")
-    if table == "table1" and suite.startswith("t3-"):  # Town03 rows make Table 2 (lbw.tables)
-        table = "table2"
+    table = tables.table_of({**tags, "suite": suite})  # the one rule of which table a row is in
     numbers: dict[str, Any] = {f: result.get(f) for f in RESULT_FIELDS}
     row = BenchResult(
         key=job.key,

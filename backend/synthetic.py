@@ -12,6 +12,7 @@ from sqlalchemy import insert
 from backend import queue
 from backend.db import init_db, make_engine, write_session
 from backend.models import Ablation, BenchResult, Episode, JobKind, JobStatus
+from lbw.tables import table_of
 
 VARIANTS = ("ego", "lbw", "lbw-early", "lbw-late")
 SUITES = ("nc-regular", "nc-dense", "ob", "nc-empty", "t3-ob")
@@ -38,7 +39,7 @@ def seed_scale(
             rate = wins / episodes
             result = BenchResult(
                 key=f"scale-{i}",
-                table="table2" if s.startswith("t3-") else "table1",
+                table=table_of({"variant": v, "suite": s}),
                 variant=v,
                 budget=float(b),
                 seed=seed,

@@ -6,7 +6,7 @@ exists is reused, never recomputed. Ego and LbW variants share one dataset per b
 refurbishment depends on the ego model of the same data and seed, and every training run
 depends on the one validation collection, so nothing is computed twice even in parallel.
 
-``tables(steps, results)`` turns the bench results into the paper's tables, ``markdown`` prints
+``tables(bench_rows(steps, results))`` turns the bench results into the paper's tables, ``markdown`` prints
 them beside the paper's numbers, and ``results_report`` is the JSON of a finished plan built from
 its stored artifacts alone (``lbw tables``; what ``docs/results.json`` is). The same plan has
 two front ends: ``run_plan`` (``lbw ablate``, a local process pool) and the backend's job queue,
@@ -425,11 +425,17 @@ def results_report(
         "preset": preset_name,
         "spec": spec.model_dump(mode="json"),
         "commands": commands,
-        **tables(steps, results),
+        **tables(bench_rows(steps, results)),
         "models": models,
         "steps": len(steps),
         "artifact_code": made_by,  # the checkouts that collected, trained and benchmarked
     }
+
+
+def bench_rows(steps: list[Step], results: dict[str, dict[str, Any]]) -> list[tuple[dict, dict]]:
+    """``(tags, result)`` of every bench step that has a result, in plan order: what
+    :func:`lbw.tables.tables` is made of."""
+    return [(s.tags, results[s.key]) for s in steps if s.kind == StepKind.BENCH and s.key in results]
 
 
 _PRIORITY = {StepKind.COLLECT: 0, StepKind.TRAIN: 1, StepKind.BENCH: 2}

@@ -17,12 +17,9 @@ vs not (the same variant, budget and noise with and without a refurbishment beta
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any, NamedTuple
 
 from lbw.stats import Outcomes, cell_summary, excludes_zero, merge_runs, paired_difference
-
-if TYPE_CHECKING:
-    from lbw.pipeline import Step
 
 SUITE_NAMES = {
     "nc-regular": "NC-R",
@@ -240,20 +237,19 @@ def comparisons(cells: Mapping[CellKey, Outcomes | None]) -> list[dict[str, Any]
     return out
 
 
-def tables(steps: list[Step], results: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The tables of every bench step that has a result, the reference rows and the comparisons."""
+def tables(rows: Iterable[tuple[Mapping[str, Any], Mapping[str, Any]]]) -> dict[str, Any]:
+    """The tables of bench results given as ``(tags, result)`` rows (``lbw.pipeline.bench_rows``
+    makes them from a plan), the reference rows and the comparisons; the tags decide the cell
+    (:func:`cell_key`) and the training seed."""
     runs: dict[CellKey, dict[Any, list]] = {}
-    for s in steps:
-        if s.kind != "bench" or s.key not in results:
-            continue
-        result = results[s.key]
+    for tags, result in rows:
         rate = result.get("success_rate")
         run = (
             episode_outcomes(result),
             None if rate is None else float(rate),
             int(result.get("episodes") or 0),
         )
-        runs.setdefault(cell_key(s.tags), {}).setdefault(s.tags.get("seed"), []).append(run)
+        runs.setdefault(cell_key(tags), {}).setdefault(tags.get("seed"), []).append(run)
     out: dict[str, Any] = {"table1": {}, "table2": {}, "table3": {}, "expert": {}, "oracle": {}}
     outcomes: dict[CellKey, Outcomes | None] = {}
     for key in runs:  # the plan's order

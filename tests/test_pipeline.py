@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from lbw.cli import app
-from lbw.pipeline import PRESETS, AblationSpec, StepKind, expand, is_done, preset, run_plan
+from lbw.pipeline import PRESETS, AblationSpec, StepKind, bench_rows, expand, is_done, preset, run_plan
 from lbw.tables import markdown, tables
 
 TINY = {
@@ -93,7 +93,7 @@ def test_tiny_plan_runs_end_to_end_and_fills_the_tables(tmp_path, monkeypatch) -
         # each model drove its own episode: none reused a reference's (a bench key without the
         # model gives the learned models the oracle's folder: both go through the controller)
         assert all(learned["episode_results"] != episodes for episodes in references)
-    table = tables(steps, results)
+    table = tables(bench_rows(steps, results))
     assert set(table["table1"]) == {"ego", "lbw"}
     cell = table["table1"]["ego"]["0.1"]["nc-empty"]
     assert cell["n"] == 1 and 0 <= cell["mean"] <= 100 and cell["ci95"] in ([0.0, 0.0], [100.0, 100.0])

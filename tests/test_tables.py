@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from lbw.pipeline import AblationSpec, StepKind, expand
+from lbw.pipeline import AblationSpec, StepKind, bench_rows, expand
 from lbw.stats import Outcomes, cell_summary, paired_difference
 from lbw.tables import CellKey, comparison_pairs, markdown, tables
 
@@ -65,7 +65,7 @@ def _cell(*rows: list[int]) -> Outcomes:
 
 def test_cells_carry_a_ci_computed_from_the_episodes() -> None:
     steps, results = _results()
-    out = tables(steps, results)
+    out = tables(bench_rows(steps, results))
     ego = out["table1"]["ego"]["10"]["nc-regular"]
     expected = cell_summary(_cell(NC_R[("ego", None, 0)], NC_R[("ego", None, 1)]))
     assert ego == expected and set(ego) == {"mean", "std", "n", "ci95"}
@@ -83,7 +83,7 @@ def test_cells_carry_a_ci_computed_from_the_episodes() -> None:
 
 def test_comparisons_are_paired_over_the_same_episodes() -> None:
     steps, results = _results()
-    rows = tables(steps, results)["comparisons"]
+    rows = tables(bench_rows(steps, results))["comparisons"]
     pairs = [(c["a"], c["b"], c["suite"]) for c in rows]
     assert pairs == [
         ("lbw", "ego", "nc-regular"),
@@ -136,7 +136,7 @@ def test_comparison_pairs_cover_the_papers_comparisons() -> None:
 
 def test_markdown_shows_cis_references_comparisons_and_the_ob_ceiling() -> None:
     steps, results = _results()
-    text = markdown(tables(steps, results))
+    text = markdown(tables(bench_rows(steps, results)))
     assert "| Ego | 33 [" in text and " / 24 ± 1 |" in text  # ours [CI] / the paper's
     assert "| Expert (reference) | 83 [" in text and "| Oracle (reference) | 67 [" in text
     assert "**Paired comparisons**" in text
@@ -147,7 +147,7 @@ def test_markdown_shows_cis_references_comparisons_and_the_ob_ceiling() -> None:
 
 def test_results_without_episodes_keep_mean_and_std_without_a_ci() -> None:
     steps, results = _results(with_episodes=False)
-    out = tables(steps, results)
+    out = tables(bench_rows(steps, results))
     assert out["table1"]["ego"]["10"]["nc-regular"] == {"mean": 33.3, "std": 0.0, "n": 2, "ci95": None}
     assert out["comparisons"] == []
     assert "| Ego | 33 ± 0 (n=2) / 24 ± 1 |" in markdown(out)

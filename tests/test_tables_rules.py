@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 
+from lbw.pipeline import bench_rows
 from lbw.stats import Outcomes
 from lbw.tables import (
     CellKey,
@@ -105,8 +106,22 @@ def _step(kind: str, key: str, **tags: Any) -> Any:
     return SimpleNamespace(kind=kind, key=key, tags=tags)
 
 
-def test_tables_place_each_result_and_ignore_what_is_not_a_bench() -> None:
-    assert tables([], {}) == {
+def test_bench_rows_are_the_bench_steps_with_a_result_in_plan_order() -> None:
+    steps = [
+        _step("train", "t"),
+        _step("bench", "b2", seed=2),
+        _step("bench", "b0"),
+        _step("bench", "b1", seed=1),
+    ]
+    results = {"t": {"path": "m"}, "b1": {"success_rate": 1.0}, "b2": {"success_rate": 0.0}}
+    assert bench_rows(steps, results) == [
+        ({"seed": 2}, {"success_rate": 0.0}),
+        ({"seed": 1}, {"success_rate": 1.0}),
+    ]
+
+
+def test_tables_place_each_result() -> None:
+    assert tables([]) == {
         "table1": {},
         "table2": {},
         "table3": {},
@@ -118,7 +133,6 @@ def test_tables_place_each_result_and_ignore_what_is_not_a_bench() -> None:
         "episode_results": [{"episode": "e0", "outcome": "success"}, {"episode": "e1", "outcome": "timeout"}]
     }
     steps = [
-        _step("train", "t", variant="ego", budget=10, seed=0),
         _step("bench", "b1", variant="ego", budget=10, seed=0, suite="t3-ob"),
         _step("bench", "b2", variant="ego", budget=10, seed=0, suite="ob", table="table9"),
         _step("bench", "b3", variant="ego", budget=10, seed=0, suite="ob"),
@@ -128,7 +142,6 @@ def test_tables_place_each_result_and_ignore_what_is_not_a_bench() -> None:
         _step("bench", "b7", variant="ego", budget=10, seed=2, suite="ob"),
     ]
     results = {
-        "t": {"success_rate": 1.0, "episodes": 3},
         "b1": eps,  # no success_rate: the episodes decide
         "b2": {"success_rate": 0.5, "episodes": 2},
         "b3": {"success_rate": 0.4, "episodes": 10},  # seed 0: the run with more episodes
@@ -137,7 +150,7 @@ def test_tables_place_each_result_and_ignore_what_is_not_a_bench() -> None:
         "b6": {"success_rate": 0.1, "episodes": 1},  # seed 2: 1 episode beats an unknown count
         "b7": {"success_rate": 0.9},
     }
-    out = tables(steps, results)
+    out = tables(bench_rows(steps, results))
     assert out["table2"] == {"ego": {"t3-ob": {"mean": 50.0, "std": 0.0, "n": 1, "ci95": [0.0, 100.0]}}}
     assert out["table9"] == {"ob": {"mean": 50.0, "std": 0.0, "n": 1, "ci95": None}}
     # seeds 40, 60 and 10 %: mean 36.7, std sqrt((3.3^2 + 23.3^2 + 26.7^2) / 3) = 20.5
