@@ -8,7 +8,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from lbw.bev.render import VISIBILITY, BevRenderer, Channel
+from lbw.bev.palette import bev_rgb
+from lbw.bev.render import VISIBILITY, BevRenderer
 from lbw.data.drive import DriveConfig, drive
 from lbw.data.samples import EGO, LBW, PerceivedScenes, SampleConfig, Samples, extract_samples
 from lbw.figures import draw_agents, draw_lights, draw_town
@@ -16,23 +17,11 @@ from lbw.geometry import box_corners, local_to_pixel, local_to_world, world_to_l
 from lbw.sim.town import load_town
 
 PANEL = 384  # [px]
-BEV_COLORS = {  # BGR, drawn in this order
-    Channel.ROAD: (85, 85, 85),
-    Channel.MARKING: (235, 235, 235),
-    Channel.GREEN: (60, 200, 60),
-    Channel.YELLOW: (40, 220, 240),
-    Channel.RED: (40, 40, 220),
-    Channel.PEDESTRIAN: (30, 140, 250),
-    Channel.VEHICLE: (200, 120, 40),
-}
-
-
 def bev_image(planes: np.ndarray, scale: int) -> np.ndarray:
-    """Colour composite of BEV planes ``(8, H, W)``; cells the ego did not perceive are dimmed."""
+    """Colour composite (BGR, for OpenCV) of BEV planes ``(8, H, W)`` in the palette the
+    recordings use (``lbw.bev.palette``); cells the ego did not perceive are dimmed."""
     h, w = planes.shape[1:]
-    img = np.full((h, w, 3), (190, 205, 190), np.uint8)
-    for ch, color in BEV_COLORS.items():
-        img[planes[ch] > 0] = color
+    img = bev_rgb(planes)[..., ::-1]
     dim = np.where(planes[VISIBILITY, ..., None] > 0, 1.0, 0.45)
     img = (img * dim).astype(np.uint8)
     return cv2.resize(img, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)

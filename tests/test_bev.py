@@ -136,3 +136,23 @@ def test_map_and_lights_follow_the_viewer(renderer: BevRenderer) -> None:
     seen[g.id] = 2
     lit = renderer.render(at, Scene(empty.boxes, empty.circles, 0.3, seen))
     assert lit[Channel.RED].sum() > 0 and lit[Channel.GREEN].sum() == 0
+
+
+def test_figures_and_recordings_paint_the_bev_in_one_palette() -> None:
+    from lbw.bev import palette
+    from lbw.bev.render import VISIBILITY, Channel
+    from lbw.figures_bev import bev_image
+    from lbw.record import streams
+
+    planes = np.zeros((8, 2, 3), np.uint8)
+    planes[Channel.ROAD] = 1
+    planes[Channel.VEHICLE, 0, 0] = 1  # drawn over the road
+    planes[VISIBILITY] = 1
+    planes[VISIBILITY, 1, 2] = 0  # not perceived: dimmed in the figure
+    bgr = bev_image(planes, scale=1)
+    assert streams.BEV_COLORS is palette.BEV_COLORS
+    assert tuple(bgr[0, 0][::-1]) == palette.BEV_COLORS[Channel.VEHICLE]
+    assert tuple(bgr[0, 1][::-1]) == palette.BEV_COLORS[Channel.ROAD]
+    assert tuple(bgr[1, 2][::-1]) == tuple(int(c * 0.45) for c in palette.BEV_COLORS[Channel.ROAD])
+    ids = streams.composite_bev(planes)
+    assert ids[0, 0] == Channel.VEHICLE + 1 and ids[0, 1] == Channel.ROAD + 1

@@ -22,6 +22,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from lbw.bev.palette import BEV_COLORS, EMPTY_COLOR, RGB, class_ids
 from lbw.bev.render import NUM_CHANNELS, VISIBILITY, BevConfig, Channel, map_raster
 from lbw.figures import draw_town
 from lbw.geometry import box_corners, local_to_pixel
@@ -72,20 +73,6 @@ def watched_track(slot: int) -> str:
     return f"watched/{slot}/track"  # which track fills the slot (text)
 
 
-RGB = tuple[int, int, int]
-BEV_COLORS: dict[Channel, RGB] = {
-    Channel.ROAD: (95, 95, 100),
-    Channel.MARKING: (235, 235, 235),
-    Channel.VEHICLE: (70, 140, 235),
-    Channel.PEDESTRIAN: (250, 150, 30),
-    Channel.RED: (225, 45, 45),
-    Channel.YELLOW: (240, 210, 40),
-    Channel.GREEN: (60, 200, 70),
-}
-# later channels are drawn over earlier ones where they overlap
-DRAW_ORDER = (Channel.ROAD, Channel.MARKING, Channel.RED, Channel.YELLOW, Channel.GREEN,
-              Channel.VEHICLE, Channel.PEDESTRIAN)  # fmt: skip
-EMPTY_COLOR: RGB = (25, 28, 32)
 VISIBILITY_COLORS: tuple[RGB, RGB] = ((45, 45, 50), (205, 230, 255))  # not perceived, perceived
 LIGHT_COLORS: dict[int, RGB] = {
     LightState.RED: (225, 45, 45),
@@ -267,12 +254,7 @@ def log_series_styles(rec: rr.RecordingStream, controls: bool = True) -> None:
 # ---- per frame ---------------------------------------------------------------------------------
 
 
-def composite_bev(planes: np.ndarray) -> np.ndarray:
-    """``(H, W)`` uint8 class ids (channel + 1, 0 = empty) from planes ``(>= 7, H, W)``."""
-    ids = np.zeros(planes.shape[1:], np.uint8)
-    for ch in DRAW_ORDER:
-        ids[planes[ch] > 0] = int(ch) + 1
-    return ids
+composite_bev = class_ids  # the recordings' segmentation ids: the palette's classes
 
 
 def log_planes(rec: rr.RecordingStream, bev: str, visibility: str, planes: np.ndarray) -> None:
