@@ -110,11 +110,11 @@ def test_reader_refuses_unknown_versions_and_truncated_files(collected, tmp_path
     meta = json.loads((bad / META_FILE).read_text())
     meta["version"] = 99
     (bad / META_FILE).write_text(json.dumps(meta))
-    with pytest.raises(DatasetError, match="version 99 is not supported"):
+    with pytest.raises(DatasetError, match="unsupported dataset version 99"):
         read_dataset(bad)
     meta["version"] = 2  # before the samples said why their labels brake
     (bad / META_FILE).write_text(json.dumps(meta))
-    with pytest.raises(DatasetError, match="version 2 is not supported"):
+    with pytest.raises(DatasetError, match="unsupported dataset version 2"):
         read_dataset(bad)
     cut = _copy(collected.path, tmp_path / "truncated")
     data = (cut / DATA_FILE).read_bytes()

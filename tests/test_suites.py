@@ -104,9 +104,13 @@ def test_route_file_errors_name_the_file_and_what_is_wrong(tmp_path, monkeypatch
     path.write_text("{not json")
     with pytest.raises(SuiteError, match=f"{path}: not valid JSON"):
         load_routes("Mine", "nocrash")
-    for header in ({"format": "lbw-routes", "version": 2}, {"format": "other", "version": 1}):
+    for header, message in (
+        ({"format": "lbw-routes", "version": 2}, "unsupported route file version 2 \\(this build reads 1\\)"),
+        ({"format": "other", "version": 1}, "format must be 'lbw-routes', got 'other'"),
+        ([], "a route file is a JSON object"),
+    ):
         path.write_text(json.dumps(header))
-        with pytest.raises(SuiteError, match=f"{path}: expected format 'lbw-routes' version 1"):
+        with pytest.raises(SuiteError, match=f"{path}: {message}"):
             load_routes("Mine", "nocrash")
     path.write_text(json.dumps({"format": "lbw-routes", "version": 1}))
     with pytest.raises(SuiteError, match=r"no route set 'nocrash' \(has \)"):

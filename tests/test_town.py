@@ -286,7 +286,7 @@ def _mutate(change):
 BAD = {
     "wrong format": (_mutate(lambda d: d.update(format="osm")), r"format must be 'lbw-town', got 'osm'"),
     "missing format": (_mutate(lambda d: d.pop("format")), r"format must be 'lbw-town', got None"),
-    "unknown version": (_mutate(lambda d: d.update(version=2)), r"unsupported town version 2"),
+    "unknown version": (_mutate(lambda d: d.update(version=2)), r"unsupported town file version 2 "),
     "unknown node": (
         _mutate(lambda d: d["roads"].append({"from": "A", "to": "Z"})),
         r"roads\[4\]: unknown node 'Z'",

@@ -14,7 +14,6 @@ every test suite's routes and seeds. Controllers, defaults and model choices are
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from lbw.sim.planner import Route, anchor_at, plan_route
 from lbw.sim.town import Town
 from lbw.sim.town_spec import TOWNS_DIR
 from lbw.sim.world import Traffic
+from lbw.versioned_json import read_versioned
 
 ROUTES_FORMAT = "lbw-routes"
 ROUTES_VERSION = 1
@@ -119,12 +119,7 @@ def load_routes(town: str, route_set: str) -> list[RouteSpec]:
     path = routes_path(town)
     if not path.exists():
         raise SuiteError(f"no routes file for town {town!r} (expected {path})")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise SuiteError(f"{path}: not valid JSON ({exc})") from exc
-    if data.get("format") != ROUTES_FORMAT or data.get("version") != ROUTES_VERSION:
-        raise SuiteError(f"{path}: expected format {ROUTES_FORMAT!r} version {ROUTES_VERSION}")
+    data = read_versioned(path, ROUTES_FORMAT, ROUTES_VERSION, SuiteError, "route file")
     sets = data.get("routes", {})
     if route_set not in sets:
         raise SuiteError(f"{path}: no route set {route_set!r} (has {', '.join(sets)})")

@@ -23,6 +23,7 @@ import numpy as np
 
 from lbw.data.drive import DriveLog
 from lbw.data.samples import Samples
+from lbw.versioned_json import read_versioned
 
 FORMAT = "lbw-dataset"
 # 2: collection drives relocate the ego (DriveConfig.relocate_every); 3: samples say whether
@@ -68,17 +69,7 @@ def read_meta(path: Path) -> dict[str, Any]:
     meta_file = path / META_FILE
     if not meta_file.is_file():
         raise DatasetError(f"{path}: not a dataset folder (no {META_FILE})")
-    try:
-        meta = json.loads(meta_file.read_text())
-    except json.JSONDecodeError as e:
-        raise DatasetError(f"{meta_file}: not valid JSON ({e})") from e
-    if meta.get("format") != FORMAT:
-        raise DatasetError(f"{meta_file}: format {meta.get('format')!r} is not {FORMAT!r}")
-    if meta.get("version") != VERSION:
-        raise DatasetError(
-            f"{meta_file}: {FORMAT} version {meta.get('version')!r} is not supported "
-            f"(this reader knows version {VERSION})"
-        )
+    meta = read_versioned(meta_file, FORMAT, VERSION, DatasetError, "dataset")
     return meta
 
 

@@ -19,10 +19,11 @@ dropping a file into ``lbw/sim/towns/``.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from lbw.versioned_json import check_header, read_json
 
 TOWN_FORMAT = "lbw-town"
 TOWN_VERSION = 1
@@ -110,15 +111,7 @@ def _point(value: Any, where: str) -> tuple[float, float]:
 
 def parse_town(data: Any, source: str = "<dict>") -> TownSpec:
     """Validate a decoded town file and return its :class:`TownSpec`."""
-    if not isinstance(data, dict):
-        raise TownFileError(f"{source}: a town file is a JSON object")
-    fmt, version = data.get("format"), data.get("version")
-    if fmt != TOWN_FORMAT:
-        raise TownFileError(f"{source}: format must be {TOWN_FORMAT!r}, got {fmt!r}")
-    if version != TOWN_VERSION:
-        raise TownFileError(
-            f"{source}: unsupported town version {version!r} (this build reads {TOWN_VERSION})"
-        )
+    check_header(data, TOWN_FORMAT, TOWN_VERSION, source, TownFileError, "town file")
     name = _require(data, "name", source)
     bounds_raw = _require(data, "bounds", source)
     if not isinstance(bounds_raw, list) or len(bounds_raw) != 4:
@@ -199,8 +192,4 @@ def parse_town(data: Any, source: str = "<dict>") -> TownSpec:
 def load_town_spec(name_or_path: str | Path) -> TownSpec:
     """Read and validate a town file by name or path."""
     path = town_path(name_or_path)
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise TownFileError(f"{path}: not valid JSON ({exc})") from exc
-    return parse_town(data, source=str(path))
+    return parse_town(read_json(path, TownFileError), source=str(path))
