@@ -8,22 +8,13 @@ import os
 import pytest
 from fastapi.testclient import TestClient
 from sqlmodel import Session, func, select
+from tiny_spec import TINY
 
 from backend import crud, queue
 from backend.core.config import Settings
 from backend.db import make_engine, write_session
 from backend.main import create_app
 from backend.models import BenchResult, Episode, Job, JobKind
-
-TINY = {
-    "variants": ["ego"],
-    "budgets": [0.1],
-    "seeds": [0],
-    "suites": ["nc-empty"],
-    "episodes": 1,
-    "sample_budget": 64,
-    "validate_models": False,
-}
 
 
 @pytest.fixture

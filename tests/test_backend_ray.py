@@ -6,18 +6,11 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
+from tiny_spec import TINY
 
 from backend.core.config import Settings
 from backend.main import create_app
 
-TINY = {
-    "variants": ["ego"],
-    "budgets": [0.1],
-    "suites": ["nc-empty"],
-    "episodes": 1,
-    "sample_budget": 64,
-    "validate_models": False,
-}
 FINAL = {"succeeded", "failed", "cancelled"}
 
 

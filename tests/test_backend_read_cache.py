@@ -7,6 +7,7 @@ import asyncio
 import httpx
 from fastapi.testclient import TestClient
 from sqlmodel import select
+from tiny_spec import TINY
 
 from backend import crud
 from backend.core.config import Settings
@@ -14,14 +15,6 @@ from backend.db import init_db, make_engine, write_session
 from backend.main import create_app
 from backend.models import BenchResult, Job, JobKind, utcnow
 from backend.read_cache import GZIP_MIN_BYTES, ReadCache, accepts_gzip, sqlite_file
-
-TINY = {
-    "variants": ["ego"],
-    "budgets": [0.1],
-    "suites": ["nc-empty"],
-    "episodes": 1,
-    "validate_models": False,
-}
 
 
 def test_polls_are_cached_until_a_write(tmp_path) -> None:

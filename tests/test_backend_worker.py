@@ -16,20 +16,13 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 from sqlmodel import Session, func, select
+from tiny_spec import TINY
 
 from backend.core.config import Settings
 from backend.db import make_engine
 from backend.main import create_app
 from backend.models import BenchResult, Episode
 
-TINY = {
-    "variants": ["ego"],
-    "budgets": [0.1],
-    "suites": ["nc-empty"],
-    "episodes": 1,
-    "sample_budget": 64,
-    "validate_models": False,
-}
 LONG = {**TINY, "budgets": [5.0]}  # its collect step drives 5 simulated minutes (tens of seconds)
 FAST = {"heartbeat_s": 0.3, "stale_after_s": 3.0, "poll_s": 0.2}
 FINAL = {"succeeded", "failed", "cancelled"}

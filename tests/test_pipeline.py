@@ -6,20 +6,14 @@ import json
 
 import pydantic
 import pytest
+from tiny_spec import TINY as TINY_SPEC
 from typer.testing import CliRunner
 
 from lbw.cli import app
 from lbw.pipeline import PRESETS, AblationSpec, StepKind, bench_rows, expand, is_done, preset, run_plan
 from lbw.tables import markdown, tables
 
-TINY = {
-    "variants": ["ego", "lbw"],
-    "budgets": [0.1],
-    "suites": ["nc-empty"],
-    "episodes": 1,
-    "sample_budget": 64,
-    "validate_models": False,
-}
+TINY = {**TINY_SPEC, "variants": ["ego", "lbw"]}
 
 
 def test_specs_are_validated_naming_the_field() -> None:
