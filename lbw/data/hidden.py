@@ -474,6 +474,8 @@ def _detected_pedestrians(
     """Positions ``(n, Dmax, 2)`` of the detections at ``frames`` ``(n,)`` and which of them are
     pedestrians ``(n, Dmax)`` (``table``: :func:`_detection_table`)."""
     rows = table[frames]
+    if not len(log.det_xy):  # a drive in which the ego never detected anything
+        return np.zeros((*rows.shape, 2)), np.zeros(rows.shape, bool)
     r = np.maximum(rows, 0)
     return log.det_xy[r], (rows >= 0) & (log.det_kind[r] == HitKind.PEDESTRIAN)
 
