@@ -21,12 +21,12 @@ import multiprocessing
 import os
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator
 
-from lbw.artifacts import config_hash
+from lbw.artifacts import config_dict, config_hash
 from lbw.bench.runner import BenchConfig, bench
 from lbw.bench.runner import is_done as bench_done
 from lbw.bench.suites import SUITES
@@ -60,6 +60,32 @@ __all__ = [
     "run_step",
     "tables",
 ]
+
+
+TRAIN_OVERRIDES = frozenset(f.name for f in fields(TrainConfig)) - {
+    "variant", "seed", "refurbish", "wp_noise", "sample_budget", "init",
+}  # fmt: skip
+"""The TrainConfig fields an ablation may set for all its models (``AblationSpec.train``)."""
+
+
+def apply_train_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainConfig:
+    """``cfg`` with the fields of ``overrides`` (JSON values: enums by value, ``augment`` as an
+    object), validated as TrainConfig validates itself; a ``ValueError`` names the problem."""
+    if not overrides:
+        return cfg
+    try:
+        return TypeAdapter(TrainConfig).validate_python({**config_dict(cfg), **overrides})
+    except ValidationError as exc:
+        problems = "; ".join(
+            ": ".join(
+                [
+                    *([".".join(map(str, e["loc"]))] if e["loc"] else []),
+                    e["msg"].removeprefix("Value error, "),
+                ]
+            )
+            for e in exc.errors()
+        )
+        raise ValueError(problems) from None
 
 
 class StepKind(enum.StrEnum):
@@ -112,6 +138,29 @@ class AblationSpec(BaseModel):
     adaptation_minutes: float = Field(default=10.0, gt=0, description="Town03 data for the t3 suites")
     adaptation_samples: int = Field(default=50_000, ge=1, description="fine-tuning samples per model")
     noise_study: NoiseStudy | None = None
+    data_seed: int = Field(
+        default=DATA_SEED,
+        ge=0,
+        description="seed of every collection (traffic, spawns); the training seeds vary, the data does not",
+    )
+    train: dict[str, Any] = Field(
+        default_factory=dict,
+        description="TrainConfig fields for every model the plan trains: "
+        + ", ".join(sorted(TRAIN_OVERRIDES))
+        + " (the grid sets variant, seed, refurbish, wp_noise, sample_budget and init)",
+    )
+
+    @field_validator("train")
+    @classmethod
+    def _train_fields(cls, v: dict[str, Any]) -> dict[str, Any]:
+        unknown = sorted(set(v) - TRAIN_OVERRIDES)
+        if unknown:
+            raise ValueError(
+                f"unknown or grid-set training field(s) {', '.join(unknown)}; "
+                f"settable: {', '.join(sorted(TRAIN_OVERRIDES))}"
+            )
+        apply_train_overrides(TrainConfig(), v)  # refused here, not in the training job
+        return v
 
     @field_validator("budgets")
     @classmethod
@@ -215,6 +264,7 @@ def train_config(p: dict[str, Any]) -> TrainConfig:
         wp_noise=float(p.get("wp_noise", 0.0)),
         init=_train_key(p["init"]) if p.get("init") else None,
     )
+    cfg = apply_train_overrides(cfg, p.get("train") or {})
     return replace(cfg, sample_budget=int(p["sample_budget"])) if p.get("sample_budget") else cfg
 
 
@@ -263,10 +313,15 @@ def expand(spec: AblationSpec) -> list[Step]:
         )
     town02 = [s for s in spec.suites if s not in TOWN03_SUITES]
     town03 = [s for s in spec.suites if s in TOWN03_SUITES]
-    adapt = {"town": "Town03", "minutes": spec.adaptation_minutes, "seed": DATA_SEED}
+    adapt = {"town": "Town03", "minutes": spec.adaptation_minutes, "seed": spec.data_seed}
     adapt |= {"traffic": str(spec.traffic), "held_out": True}
     for variant, budget, seed, beta, noise in _grid(spec):
-        data = {"town": spec.town, "minutes": float(budget), "seed": DATA_SEED, "traffic": str(spec.traffic)}
+        data = {
+            "town": spec.town,
+            "minutes": float(budget),
+            "seed": spec.data_seed,
+            "traffic": str(spec.traffic),
+        }
         data_key = add(_collect_step(data, f"collect {spec.town} {budget:g} min"))
         base = {
             "data": data,
@@ -274,6 +329,8 @@ def expand(spec: AblationSpec) -> list[Step]:
             "sample_budget": spec.sample_budget,
             "validate": spec.validate_models,
         }
+        if spec.train:  # only then: the keys of plans without overrides stay what they were
+            base["train"] = dict(spec.train)
         deps = tuple(k for k in (data_key, val_key) if k)
         if beta is not None:  # refurbishment reuses the ego model of the same data and seed
             deps += (add(_train_step({**base, "variant": "ego", "refurbish": None, "wp_noise": 0.0}, deps)),)

@@ -4,6 +4,7 @@ episodes, artifacts, the token."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
@@ -302,3 +303,41 @@ def test_api_docs_need_no_internet(client) -> None:
         assert assets and all(a.startswith("/") for a in assets), assets
         assert all(client.get(a).status_code == 200 for a in assets)
         assert "cdn." not in html
+
+
+def test_the_cli_and_the_service_make_the_same_training_step(client, runs) -> None:
+    """An ablation's training options (spec.train) reach the step the service queues, and `lbw
+    train` with the same options on the same collection lands in that step's folder."""
+    import json as _json
+    import subprocess
+    import sys
+
+    from lbw.pipeline import AblationSpec, StepKind, expand, run_step
+
+    spec = {**TINY, "train": {"epochs": 1, "keep_stopped": 0.5, "watched_loss": "min-over-commands"}}
+    body = client.post("/api/ablations", json={"spec": spec}).json()
+    jobs = client.get("/api/jobs", params={"ablation": body["id"]}).json()["data"]
+    queued = {j["key"] for j in jobs if j["kind"] == "train"}
+    plan = expand(AblationSpec.model_validate(spec))
+    train = next(s for s in plan if s.kind == StepKind.TRAIN)
+    assert queued == {train.key}
+    assert train.key not in {s.key for s in expand(AblationSpec.model_validate(TINY))}  # options count
+    collect = next(s for s in plan if s.kind == StepKind.COLLECT)
+    run_step(str(collect.kind), collect.params)
+    cmd = [
+        sys.executable,
+        "-m",
+        "lbw.cli",
+        "train",
+        "--variant",
+        "ego",
+        "--data",
+        collect.key,
+        "--samples",
+        "64",
+    ]
+    cmd += ["--epochs", "1", "--keep-stopped", "0.5", "--watched-loss", "min-over-commands"]
+    cmd += ["--val", "none", "--json"]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=300)
+    model = _json.loads(out.stdout.strip().splitlines()[-1])["model"]
+    assert Path(model).parent.name == train.key

@@ -10,7 +10,17 @@ from tiny_spec import TINY as TINY_SPEC
 from typer.testing import CliRunner
 
 from lbw.cli import app
-from lbw.pipeline import PRESETS, AblationSpec, StepKind, bench_rows, expand, is_done, preset, run_plan
+from lbw.pipeline import (
+    PRESETS,
+    AblationSpec,
+    StepKind,
+    bench_rows,
+    expand,
+    is_done,
+    preset,
+    run_plan,
+    train_config,
+)
 from lbw.tables import markdown, tables
 
 TINY = {**TINY_SPEC, "variants": ["ego", "lbw"]}
@@ -23,6 +33,10 @@ def test_specs_are_validated_naming_the_field() -> None:
         ({**TINY, "suites": ["nc-foggy"]}, "suites"),
         ({**TINY, "refurbish": [1.5]}, "refurbish"),
         ({**TINY, "colour": "red"}, "colour"),
+        ({**TINY, "train": {"seed": 3}}, "grid-set training field(s) seed"),
+        ({**TINY, "train": {"keep_stopped": 5}}, "keep_stopped must be in (0, 1]"),
+        ({**TINY, "train": {"watched_loss": "mine"}}, "watched_loss: Input should be"),
+        ({**TINY, "data_seed": -1}, "data_seed"),
     ]:
         with pytest.raises(pydantic.ValidationError) as exc:
             AblationSpec.model_validate(bad)
@@ -51,6 +65,24 @@ def test_expansion_shares_data_and_ego_models() -> None:
     assert len(benches) == (4 + 16 + 2) * 3  # every model, the expert and the oracle on three suites
     assert {s.tags["table"] for s in benches} == {"table1", "table3", "expert", "oracle"}
     assert len(expand(PRESETS["paper"])) > len(expand(PRESETS["quick"])) > 0
+
+
+def test_training_options_and_the_data_seed_reach_every_step_they_concern() -> None:
+    plain = AblationSpec(variants=["ego", "lbw"], budgets=[10], refurbish=[None, 0.5], suites=["ob", "t3-ob"])
+    tuned = plain.model_copy(update={"train": {"epochs": 3, "speed_input": True}, "data_seed": 7})
+    before, after = expand(plain), expand(tuned)
+    for step in after:
+        if step.kind == StepKind.TRAIN:  # every model, the refurbishing ego and the fine-tuned ones too
+            cfg = train_config(step.params)
+            assert (cfg.epochs, cfg.speed_input) == (3, True), step.label
+        if step.kind == StepKind.COLLECT and "validation" not in step.label:
+            assert step.params["seed"] == 7, step.label
+    # every collect, train and model bench key moved; the validation and the reference benches not
+    assert [s.label for s in before] == [s.label for s in after]
+    for b, a in zip(before, after, strict=True):
+        fixed = a.label == "collect validation" or a.tags.get("variant") in ("expert", "oracle")
+        assert (a.key == b.key) == fixed, a.label
+    assert all("train" not in s.params for s in before if s.kind == StepKind.TRAIN)  # keys as before
 
 
 def test_town03_suites_bench_fine_tuned_models() -> None:
