@@ -52,7 +52,7 @@ export async function renderPlot(root) {
         + `transparent ${ref === "oracle" ? 2 : 4}px 7px)`,
     }), meta.variant_names[ref] || ref)));
   const plots = h("div", { class: "plots" });
-  for (const suite of suiteOrder(distinct(t1, "suite"))) {
+  for (const suite of suiteOrder(distinct(t1, "suite"), meta.suite_order)) {
     const refs = shown.filter((c) => REFERENCES.includes(c.table) && c.suite === suite);
     plots.append(h("figure", { class: "plot", style: "margin:0" },
       suitePlot(suite, t1.filter((c) => c.suite === suite), refs, variants, color, meta, paperOn),

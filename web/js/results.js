@@ -10,7 +10,6 @@ import {
   errorBox,
 } from "./util.js";
 
-export const SUITE_ORDER = ["nc-regular", "nc-dense", "ob", "nc-empty", "t3-nc-regular", "t3-nc-dense", "t3-ob"];
 const DIMENSIONS = [
   ["variant", "Variant"], ["budget", "Budget"], ["suite", "Suite"], ["seed", "Seed"],
   ["refurbish", "Beta (refurbish)"], ["wp_noise", "Noise [m]"],
@@ -50,16 +49,10 @@ export function loadSettings() {
   return { ...DEFAULTS, ...store.get("results", {}) };
 }
 
-/** Which table a run belongs to (rows recorded outside an ablation have no table tag). */
-export function tableOf(run) {
-  if (run.table && run.table !== "table1") return run.table;
-  if (REFERENCES.includes(run.variant)) return run.variant;
-  return run.suite.startsWith("t3-") ? "table2" : "table1";
-}
-
-export function suiteOrder(suites) {
+/** Suites in the order the server gives (meta.suite_order: lbw.tables.SUITE_ORDER), others after. */
+export function suiteOrder(suites, order) {
   return [...suites].sort((a, b) => {
-    const ia = SUITE_ORDER.indexOf(a), ib = SUITE_ORDER.indexOf(b);
+    const ia = order.indexOf(a), ib = order.indexOf(b);
     return (ia < 0 ? 99 : ia) - (ib < 0 ? 99 : ib) || a.localeCompare(b);
   });
 }
@@ -96,10 +89,6 @@ export async function fetchResults(exclude = {}) {
   const seeds = (exclude.seed || []).map((k) => JSON.parse(k)).filter((s) => s !== null);
   const data = await api.get("/results", seeds.length ? { exclude_seed: seeds } : {});
   return { cells: data.cells, comparisons: data.comparisons || [], runs: data.cells.flatMap((c) => c.runs) };
-}
-
-export async function fetchRuns() {
-  return (await fetchResults()).runs;
 }
 
 export async function renderResults(root, { query }) {
@@ -179,7 +168,7 @@ function drawControls(el, ctx, redraw, refetch) {
     const pool = ["variant", "suite"].includes(dim) ? runs : runs.filter((r) => !REFERENCES.includes(r.variant));
     let values = distinct(pool, dim);
     if (dim === "variant") values = variantOrder(values, [...meta.variants, ...REFERENCES]);
-    if (dim === "suite") values = suiteOrder(values);
+    if (dim === "suite") values = suiteOrder(values, meta.suite_order);
     if (values.length === 0) continue;
     const ex = new Set(settings.exclude[dim] || []);
     const show = (v) => (dim === "budget" ? fmtBudget(v) : dim === "refurbish" ? fmtBeta(v)
@@ -315,10 +304,10 @@ function referenceRows(cells, columns, ctx, detail, redraw, name) {
 function table1(cells, ctx, redraw, detail) {
   const { meta, settings } = ctx;
   const t1 = cells.filter((c) => c.table === "table1");
-  const refs = cells.filter((c) => REFERENCES.includes(c.table) && !c.suite.startsWith("t3-"));
+  const refs = cells.filter((c) => REFERENCES.includes(c.table) && !meta.table2_suites.includes(c.suite));
   if (!t1.length) return emptyState("No Table 1 runs match", h("p", {}, "Change the filters or launch an ablation."));
   const budgets = distinct(t1, "budget").filter((b) => b !== null).sort((a, b) => b - a);
-  const suites = suiteOrder([...new Set([...distinct(t1, "suite"), ...distinct(refs, "suite")])]);
+  const suites = suiteOrder([...new Set([...distinct(t1, "suite"), ...distinct(refs, "suite")])], meta.suite_order);
   const groups = byKey(t1, (c) => `${c.variant}|${c.budget}|${c.suite}`);
   const variants = variantOrder(distinct(t1, "variant"), meta.variants);
   const rows = variants.map((v, order) => ({ variant: v, order }));
@@ -350,12 +339,12 @@ function table1(cells, ctx, redraw, detail) {
 function table2(cells, ctx, redraw, detail) {
   const { meta, settings } = ctx;
   const t2 = cells.filter((c) => c.table === "table2");
-  const refs = cells.filter((c) => REFERENCES.includes(c.table) && c.suite.startsWith("t3-"));
+  const refs = cells.filter((c) => REFERENCES.includes(c.table) && meta.table2_suites.includes(c.suite));
   if (!t2.length) {
     return emptyState("No Table 2 runs match",
       h("p", {}, "Table 2 needs the Town03 suites (t3-nc-regular, t3-nc-dense, t3-ob), e.g. the paper preset."));
   }
-  const suites = suiteOrder(distinct(t2, "suite"));
+  const suites = suiteOrder(distinct(t2, "suite"), meta.suite_order);
   const groups = byKey(t2, (c) => `${c.variant}|${c.suite}`);
   const rows = variantOrder(distinct(t2, "variant"), meta.variants).map((variant, order) => ({ variant, order }));
   const valueOf = (row, k) => groups.get(`${row.variant}|${k.split("|")[1]}`)?.mean ?? null;
@@ -387,7 +376,7 @@ function table3(cells, ctx, redraw, detail) {
     return emptyState("No Table 3 runs match",
       h("p", {}, "Table 3 compares waypoint noise with and without refurbishment (the paper preset's noise study)."));
   }
-  const suites = suiteOrder(distinct(t3, "suite"));
+  const suites = suiteOrder(distinct(t3, "suite"), meta.suite_order);
   const groups = byKey(t3, (c) => `${rowKey(c)}|${c.suite}`);
   const rows = [...byKey(t3, rowKey).values()]
     .sort((a, b) => a.variant.localeCompare(b.variant) || a.budget - b.budget || a.wp_noise - b.wp_noise

@@ -1,4 +1,4 @@
-// Small helpers shared by the pages: element building, formatting, persistent settings, stats.
+// Small helpers shared by the pages: element building, formatting, persistent settings.
 
 /** h("div", {class: "x", onclick: f}, child, "text", [more]) -> HTMLElement */
 export function h(tag, attrs = {}, ...children) {
@@ -49,16 +49,6 @@ export const store = {
   },
 };
 
-/** Mean and population std of success % over runs, rounded as the API (and lbw.tables) rounds. */
-export function stats(runs) {
-  const pct = runs.filter((r) => r.success_rate !== null && r.success_rate !== undefined)
-    .map((r) => 100 * r.success_rate);
-  if (!pct.length) return { mean: null, std: null, n: 0 };
-  const mean = pct.reduce((a, b) => a + b, 0) / pct.length;
-  const variance = pct.reduce((a, b) => a + (b - mean) ** 2, 0) / pct.length;
-  return { mean: round1(mean), std: round1(Math.sqrt(variance)), n: pct.length };
-}
-
 /** "[38, 58]": a 95 % CI in whole percent (its exact bounds go in titles and data attributes). */
 export function fmtCI(ci) {
   return ci ? `[${Math.round(ci[0])}, ${Math.round(ci[1])}]` : "";
@@ -73,7 +63,6 @@ export function fmtDiff(d, ci) {
 /** Whether a difference's CI lies wholly above or below 0 (as lbw.stats.excludes_zero). */
 export const excludesZero = (ci) => !!ci && (ci[0] > 0 || ci[1] < 0);
 
-export const round1 = (x) => Math.round(x * 10) / 10;
 export const fmt1 = (x) => (x === null || x === undefined ? "–" : (Math.round(x * 10) / 10).toFixed(1));
 export const pct = (x) => (x === null || x === undefined ? "–" : `${(100 * x).toFixed(1)}`);
 export const fmtBudget = (b) => (b === null || b === undefined ? "–" : `${+b} min`);

@@ -10,7 +10,7 @@ from fastapi import APIRouter
 from lbw.bench.suites import SUITES
 from lbw.pipeline import PRESETS, TOWN02_SUITES, TOWN03_SUITES, AblationSpec
 from lbw.sim.world import Traffic
-from lbw.tables import PAPER_TABLE1, PAPER_TABLE2, SUITE_NAMES, VARIANT_NAMES
+from lbw.tables import PAPER_TABLE1, PAPER_TABLE2, SUITE_NAMES, SUITE_ORDER, VARIANT_NAMES
 from lbw.train.bc import Variant
 
 router = APIRouter(prefix="/meta", tags=["meta"])
@@ -33,6 +33,7 @@ def meta() -> dict[str, Any]:
         "table2_suites": list(TOWN03_SUITES),
         "traffic": [t.value for t in Traffic],
         "suite_names": {**SUITE_NAMES, **T3_NAMES},
+        "suite_order": list(SUITE_ORDER),  # the dashboard orders columns by it (lbw.tables)
         "variant_names": VARIANT_NAMES,
         "presets": {name: spec.model_dump(mode="json") for name, spec in PRESETS.items()},
         "spec_defaults": AblationSpec(variants=[Variant.EGO], budgets=[10]).model_dump(mode="json"),
