@@ -15,9 +15,11 @@ import os
 import subprocess
 import typing
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import lbw
+
+T = TypeVar("T")
 
 
 def runs_dir() -> Path:
@@ -55,6 +57,21 @@ def _plain(value: Any) -> Any:
     if isinstance(value, float):
         return round(value, 12)
     return value
+
+
+def restore_defaults(value: T, default: T) -> T:
+    """``value`` (a dataclass read back from its :func:`config_dict`) with every field whose plain
+    form equals ``default``'s set to ``default``'s exact value: config dicts round floats to 12
+    decimals, so ``radians(2.0)`` comes back 4e-13 off, and a perception or training run must not
+    differ from the one that wrote the record."""
+    changes: dict[str, Any] = {}
+    for f in dataclasses.fields(value):  # type: ignore[arg-type]
+        v, d = getattr(value, f.name), getattr(default, f.name)
+        if dataclasses.is_dataclass(v) and dataclasses.is_dataclass(d):
+            changes[f.name] = restore_defaults(v, d)
+        elif v is not d and _plain(v) == _plain(d):
+            changes[f.name] = d
+    return dataclasses.replace(value, **changes)  # type: ignore[type-var]
 
 
 def code_version() -> dict[str, Any]:

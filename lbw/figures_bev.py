@@ -62,7 +62,7 @@ def bev_figure(town_name: str = "Town01", seed: int = 0, seconds: float = 40.0) 
     t = int(samples.frame[e])
     scenes = PerceivedScenes(log)
     now = scenes.scene(t)
-    vp = scenes.vehicle
+    length, width = scenes.perception.box_length, scenes.perception.box_width
     renderer = BevRenderer(town)
     scale = PANEL // renderer.config.size
     # (a) and (b): north-up crops of the town around the ego
@@ -71,8 +71,8 @@ def bev_figure(town_name: str = "Town01", seed: int = 0, seconds: float = 40.0) 
     draw_lights(full, cv, town, truth.lights[t])
     poses = truth.pose[t].astype(np.float64)
     ref = full.copy()
-    draw_agents(ref, cv, poses, vp.length, vp.width, ego=0, pedestrians=truth.ped_xy[t])
-    outline = box_corners(samples.pose[j], vp.length + 1.0, vp.width + 1.0)
+    draw_agents(ref, cv, poses, length, width, ego=0, pedestrians=truth.ped_xy[t])
+    outline = box_corners(samples.pose[j], length + 1.0, width + 1.0)
     cv2.polylines(ref, [cv.px(outline)], True, (200, 60, 200), 3, cv2.LINE_AA, shift=2)
     centre = cv.px(log.ego_pose[t, :2]) // 4
     x0, y0 = int(centre[0]) - PANEL // 2, int(centre[1]) - PANEL // 2
@@ -93,7 +93,7 @@ def bev_figure(town_name: str = "Town01", seed: int = 0, seconds: float = 40.0) 
         cv2.circle(rays, (int(p[0]), int(p[1])), 2 * 4, (255, 255, 255), -1, cv2.LINE_AA, shift=2)
     for c in now.boxes:
         cv2.polylines(rays, [cv.px(c)], True, (60, 230, 60), 2, cv2.LINE_AA, shift=2)
-    draw_agents(rays, cv, log.ego_pose[t : t + 1], vp.length, vp.width, ego=0)
+    draw_agents(rays, cv, log.ego_pose[t : t + 1], length, width, ego=0)
     b = crop(rays)
     # (c) the ego's BEV, (d) the watched car's estimated BEV
     c = bev_image(renderer.render(samples.pose[e], scenes.sample(samples, e)), scale)

@@ -74,7 +74,7 @@ def apply_train_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainC
     if not overrides:
         return cfg
     try:
-        return TypeAdapter(TrainConfig).validate_python({**config_dict(cfg), **overrides})
+        checked = TypeAdapter(TrainConfig).validate_python({**config_dict(cfg), **overrides})
     except ValidationError as exc:
         problems = "; ".join(
             ": ".join(
@@ -86,6 +86,7 @@ def apply_train_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainC
             for e in exc.errors()
         )
         raise ValueError(problems) from None
+    return replace(cfg, **{name: getattr(checked, name) for name in overrides})  # the rest exactly as given
 
 
 class StepKind(enum.StrEnum):

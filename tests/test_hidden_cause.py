@@ -283,8 +283,11 @@ def test_hidden_cause_rows_select_one_source(source: int) -> None:
 def test_a_drive_without_any_detection_has_no_detected_pedestrians() -> None:
     from types import SimpleNamespace
 
-    from lbw.data.hidden import _detected_pedestrians
+    from lbw.data.hidden import _detected_pedestrians, _detection_rows
 
-    log = SimpleNamespace(det_xy=np.zeros((0, 2), np.float32), det_kind=np.zeros(0, np.int8))
-    xy, is_ped = _detected_pedestrians(log, np.full((3, 1), -1), np.array([0, 2]))
+    log = SimpleNamespace(
+        det_xy=np.zeros((0, 2), np.float32), det_yaw=np.zeros(0, np.float32), det_kind=np.zeros(0, np.int8)
+    )
+    det_xy, _, det_kind = _detection_rows(log)
+    xy, is_ped = _detected_pedestrians(det_xy, det_kind, np.full((3, 1), -1), np.array([0, 2]))
     assert xy.shape == (2, 1, 2) and not is_ped.any()

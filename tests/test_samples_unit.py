@@ -34,9 +34,9 @@ from lbw.data.samples import (
     mark_causes,
 )
 from lbw.data.tracks import TrackHistory
+from lbw.perception.ego import EgoPerception
 from lbw.perception.lidar import HitKind
 from lbw.sim.town import Movement, TownGrid
-from lbw.sim.vehicles import VehicleParams
 
 VEHICLE, PEDESTRIAN = int(HitKind.VEHICLE), int(HitKind.PEDESTRIAN)
 NORTH = math.pi / 2
@@ -242,7 +242,7 @@ def test_a_scene_holds_the_frames_detections_but_the_viewers_own() -> None:
 
 def test_scenes_use_the_given_vehicle_size_and_walker_radius() -> None:
     log = perceived_log()
-    scenes = PerceivedScenes(log, VehicleParams(length=4.0, width=1.0), pedestrian_radius=0.0)
+    scenes = PerceivedScenes(log, EgoPerception(box_length=4.0, box_width=1.0, pedestrian_radius=0.0))
     s = scenes.scene(1, exclude=4, draw_ego=True)
     assert np.allclose(
         s.boxes,
@@ -252,7 +252,7 @@ def test_scenes_use_the_given_vehicle_size_and_walker_radius() -> None:
         ],
     )
     assert s.circle_radius == 0.0  # zero is a radius, not "use the default"
-    assert PerceivedScenes(log, pedestrian_radius=0.7).scene(0).circle_radius == 0.7
+    assert PerceivedScenes(log, EgoPerception(pedestrian_radius=0.7)).scene(0).circle_radius == 0.7
 
 
 def test_a_samples_scene_leaves_its_viewer_out_and_draws_the_ego_for_watched_cars() -> None:
@@ -724,7 +724,7 @@ def test_bev_iou_compares_the_estimated_and_the_true_bev_inside_and_outside_the_
     """Visible: estimated {ego, X, G}, true {ego, X}: IoU 2/3. Not visible: estimated {Y}, true
     {Y, Z1, Z2}: 1/3. Same-sized boxes on whole cells, none overlapping: ratios of box counts."""
     log, truth = iou_drive()
-    scenes = PerceivedScenes(log, VehicleParams(length=4.0, width=2.0))
+    scenes = PerceivedScenes(log, EgoPerception(box_length=4.0, box_width=2.0))
     w = np.array([7.0, 0.0, 0.0])
     s = samples_of(
         frame=np.array([0], np.int32),
@@ -745,7 +745,7 @@ def test_bev_iou_pools_the_valid_watched_samples() -> None:
     visible, nothing against {Y, Z1, Z2} not. Pooled: visible (2 + 1) / (3 + 2) boxes, not visible
     (1 + 0) / (3 + 3). An invalid watched sample and an ego sample do not count."""
     log, truth = iou_drive()
-    scenes = PerceivedScenes(log, VehicleParams(length=4.0, width=2.0))
+    scenes = PerceivedScenes(log, EgoPerception(box_length=4.0, box_width=2.0))
     w = np.array([7.0, 0.0, 0.0])
     s = samples_of(
         frame=np.array([0, 1, 1, 1], np.int32),
@@ -768,7 +768,7 @@ def test_bev_iou_of_a_single_cell_is_one() -> None:
     det = [(0, 7.5, 0.5, 0.0, VEHICLE, 1, 1), (0, 25.5, 10.5, 0.0, VEHICLE, 2, 2)]
     log = drive_log(1, det, ranges=np.full((1, 4), 25.0, np.float16))
     pose = np.array([[[0.0, 0.0, 0.0], [7.5, 0.5, 0.0], [25.5, 10.5, 0.0]]])
-    scenes = PerceivedScenes(log, VehicleParams(length=0.5, width=0.5))
+    scenes = PerceivedScenes(log, EgoPerception(box_length=0.5, box_width=0.5))
     w = np.array([[7.5, 0.5, 0.0]])
     s = samples_of(
         frame=np.array([0], np.int32),
@@ -786,7 +786,7 @@ def test_bev_iou_draws_the_estimate_from_the_estimated_pose_and_the_truth_from_t
     BEV from (5, 0) holds the detections 2 m further ahead than the true one from (7, 0) holds the
     truth, so the visible boxes overlap by half their 4 m: X 2 of 6 m, the ego as well; G none."""
     log, truth = iou_drive()
-    scenes = PerceivedScenes(log, VehicleParams(length=4.0, width=2.0))
+    scenes = PerceivedScenes(log, EgoPerception(box_length=4.0, box_width=2.0))
     s = samples_of(
         frame=np.array([0], np.int32),
         exclude=np.array([0], np.int64),

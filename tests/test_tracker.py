@@ -168,3 +168,20 @@ def test_pedestrian_yaw_follows_velocity_then_holds() -> None:
     for _ in range(30):  # stops: speed decays below 0.3 m/s, the yaw stays
         tracks = tracker.update(dets([[2.0, 1.4 * DT * 19]], [PED], [0]))
     assert tracks.speed[0] < 0.3 and abs(tracks.yaw[0] - np.pi / 2) < 0.3
+
+
+def test_a_drive_without_tracked_vehicles_has_no_track_histories() -> None:
+    from types import SimpleNamespace
+
+    from lbw.data.tracks import track_histories
+
+    empty = np.zeros(0, np.int32)
+    log = SimpleNamespace(
+        det_frame=lambda: empty,
+        det_kind=np.zeros(0, np.int8),
+        det_track=empty,
+        det_xy=np.zeros((0, 2), np.float32),
+        det_yaw=np.zeros(0, np.float32),
+        det_truth=empty,
+    )
+    assert track_histories(log) == []

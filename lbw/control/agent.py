@@ -21,22 +21,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lbw.bev.render import NUM_CHANNELS, NUM_PLANES, BevRenderer, Scene
+from lbw.bev.render import NUM_CHANNELS, NUM_PLANES, BevRenderer
 from lbw.control.pid import ControllerConfig, PidController
 from lbw.control.policy import Control
-from lbw.geometry import box_corners
 from lbw.model.checkpoint import Checkpoint, load_checkpoint
 from lbw.model.waypoint_net import select_command
-from lbw.perception.detection import DetectionConfig, Detections, detect, perceive_lights
-from lbw.perception.lidar import HitKind, LidarConfig, LidarScan, scan
-from lbw.sim.pedestrians import PedestrianConfig
+from lbw.perception.ego import EgoPerception, perceive, scene
 from lbw.sim.world import World
-
-
-@dataclass(frozen=True)
-class PerceptionConfig:
-    lidar: LidarConfig = LidarConfig()
-    detection: DetectionConfig = DetectionConfig()
 
 
 @dataclass
@@ -50,23 +41,12 @@ class AgentState:
     command: int = 0
 
 
-def perceived_scene(world: World, lidar: LidarScan, det: Detections, lights: np.ndarray) -> Scene:
-    """The ego's BEV scene from its detections (its own box is not drawn)."""
-    vp = world.config.vehicle
-    vehicles = det.kind == HitKind.VEHICLE
-    boxes = box_corners(np.c_[det.xy[vehicles], det.yaw[vehicles]], vp.length, vp.width)
-    radius = PedestrianConfig().radius
-    return Scene(
-        boxes.reshape(-1, 4, 2), det.xy[~vehicles].astype(np.float64), radius, lights, lidar.end_points
-    )
-
-
 class LearnedAgent:
     def __init__(
         self,
         checkpoint: Checkpoint | Path | str,
         controller: ControllerConfig | None = None,
-        perception: PerceptionConfig | None = None,
+        perception: EgoPerception | None = None,
         device: str = "cpu",
         inference_batch: int = 8,
     ):
@@ -76,7 +56,9 @@ class LearnedAgent:
         self.model = ckpt.model.to(self.device).eval()
         self.bev = ckpt.bev
         self.controller = controller or ControllerConfig()
-        self.perception = perception or PerceptionConfig()
+        # as the training data was perceived (the checkpoint's record), unless told otherwise
+        stored = ckpt.extra.get("perception")
+        self.perception = perception or (EgoPerception.from_dict(stored) if stored else EgoPerception())
         self.inference_batch = inference_batch
         self._renderers: dict[str, BevRenderer] = {}
 
@@ -91,11 +73,8 @@ class LearnedAgent:
 
     def observe(self, world: World, state: AgentState, out: np.ndarray) -> None:
         """Perceive and render the ego's planes into ``out`` (8, H, W)."""
-        cfg = self.perception
-        lidar = scan(world, 0, cfg.lidar)
-        det = detect(world, lidar, state.rng, cfg.detection)
-        lights = perceive_lights(world, 0, cfg.detection)
-        self._renderer(world).render(world.pose[0], perceived_scene(world, lidar, det, lights), out)
+        seen = perceive(world, state.rng, self.perception)
+        self._renderer(world).render(world.pose[0], scene(seen, self.perception), out)
 
     @torch.no_grad()
     def predict(self, planes: np.ndarray, speed: np.ndarray, command: np.ndarray) -> np.ndarray:

@@ -18,8 +18,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lbw.artifacts import OMIT_DEFAULT
-from lbw.perception.detection import DetectionConfig, detect, perceive_lights
-from lbw.perception.lidar import LidarConfig, scan
+from lbw.perception.detection import DetectionConfig
+from lbw.perception.ego import EgoPerception, perceive
+from lbw.perception.lidar import LidarConfig
 from lbw.perception.tracker import Tracker, TrackerConfig
 from lbw.sim.maneuvers import adaptation_split
 from lbw.sim.world import DT, Traffic, World, WorldConfig
@@ -43,6 +44,12 @@ class DriveConfig:
     @property
     def frames(self) -> int:
         return int(round(self.minutes * 60.0 / DT))
+
+    @property
+    def perception(self) -> EgoPerception:
+        """How the ego perceives in this drive (its LiDAR and detection configs, the default
+        size priors): what models trained on the drive perceive with (their checkpoints)."""
+        return EgoPerception(lidar=self.lidar, detection=self.detection)
 
 
 @dataclass(frozen=True)
@@ -126,6 +133,7 @@ def drive(
     prev = world.pose[:, :2].copy()
     seg = 0
     relocate = int(round(cfg.relocate_every / DT)) if cfg.relocate_every > 0 else 0
+    perception = cfg.perception
     for t in range(n_frames):
         relocated = bool(relocate and t > 0 and t % relocate == 0 and world.respawn(0))
         world.step()
@@ -135,8 +143,8 @@ def drive(
         if moved[0]:
             seg += 1
             tracker.reset()
-        lidar = scan(world, 0, cfg.lidar)
-        det = detect(world, lidar, rng, cfg.detection)
+        seen = perceive(world, rng, perception)
+        lidar, det = seen.lidar, seen.detections
         tracks = tracker.update(det)
         track_of = np.full(len(det), -1, np.int32)
         matched = tracks.detection >= 0
@@ -149,7 +157,7 @@ def drive(
         ego_command[t] = cmd[0]
         segment[t] = seg
         ranges[t] = lidar.ranges
-        lights[t] = perceive_lights(world, 0, cfg.detection)
+        lights[t] = seen.lights
         truth_pose[t] = world.pose
         truth_speed[t] = world.speed
         truth_command[t] = cmd

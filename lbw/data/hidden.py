@@ -469,15 +469,25 @@ def _cause_of(distances: list[np.ndarray]) -> np.ndarray:
 
 
 def _detected_pedestrians(
-    log: DriveLog, table: np.ndarray, frames: np.ndarray
+    det_xy: np.ndarray, det_kind: np.ndarray, table: np.ndarray, frames: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions ``(n, Dmax, 2)`` of the detections at ``frames`` ``(n,)`` and which of them are
-    pedestrians ``(n, Dmax)`` (``table``: :func:`_detection_table`)."""
+    pedestrians ``(n, Dmax)`` (``table``: :func:`_detection_table`; ``det_*``: :func:`_detection_rows`)."""
     rows = table[frames]
-    if not len(log.det_xy):  # a drive in which the ego never detected anything
-        return np.zeros((*rows.shape, 2)), np.zeros(rows.shape, bool)
     r = np.maximum(rows, 0)
-    return log.det_xy[r], (rows >= 0) & (log.det_kind[r] == HitKind.PEDESTRIAN)
+    return det_xy[r], (rows >= 0) & (det_kind[r] == HitKind.PEDESTRIAN)
+
+
+def _detection_rows(log: DriveLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The drive's detections ``(xy, yaw, kind)``, with one row of no kind when it has none: the
+    padded rows of :func:`_detection_table` (-1) index row 0 and are masked out."""
+    if len(log.det_xy):
+        return log.det_xy, log.det_yaw, log.det_kind
+    return (
+        np.zeros((1, 2), log.det_xy.dtype),
+        np.zeros(1, log.det_yaw.dtype),
+        np.full(1, -1, log.det_kind.dtype),
+    )
 
 
 def _detection_table(log: DriveLog) -> np.ndarray:
@@ -516,10 +526,11 @@ def label_causes(
     perceived = np.zeros(n, np.float16)
     cause, true_cause = np.zeros(n, np.int8), np.zeros(n, np.int8)
     table = _detection_table(log)
-    is_vehicle = log.det_kind == HitKind.VEHICLE
+    det_xy, det_yaw, det_kind = _detection_rows(log)
+    is_vehicle = det_kind == HitKind.VEHICLE
     # crossings occupied at every frame of the drive (T, C): by detected and by true pedestrians
     seen_crossings = _by_frame(
-        log.frames, lambda u: _occupied_crossings(town, *_detected_pedestrians(log, table, u))
+        log.frames, lambda u: _occupied_crossings(town, *_detected_pedestrians(det_xy, det_kind, table, u))
     )
     true_crossings = _by_frame(log.frames, lambda u: _occupied_crossings(town, truth.ped_xy[u], None))
     order = np.argsort(np.maximum(samples.speed, samples.true_speed), kind="stable")
@@ -534,7 +545,7 @@ def label_causes(
         rows = table[f]  # (n, Dmax) the frame's detections
         r = np.maximum(rows, 0)
         seen = (rows >= 0) & (rows != samples.exclude[i][:, None])  # the viewer's own left out
-        det_pose = np.concatenate([log.det_xy[r], log.det_yaw[r][..., None]], -1)
+        det_pose = np.concatenate([det_xy[r], det_yaw[r][..., None]], -1)
         # a watched car's scene holds the ego (it knows where it is); an ego sample's viewer is it
         vehicles = np.concatenate([det_pose, log.ego_pose[f][:, None]], 1)
         vvalid = np.concatenate([seen & is_vehicle[r], (samples.source[i] == LBW)[:, None]], 1)
@@ -543,7 +554,7 @@ def label_causes(
         cause[i] = _cause_of(
             [
                 _nearest_vehicle(c, vehicles, vvalid, half_length, cfg),
-                _nearest_pedestrian(c, town, log.det_xy[r].astype(np.float64), ped, occupied, cfg),
+                _nearest_pedestrian(c, town, det_xy[r].astype(np.float64), ped, occupied, cfg),
                 _nearest_red(c, town, log.lights[f], samples.command[i], cfg),
                 _nearest_bend(c, samples.speed[i], cfg),
             ]

@@ -30,8 +30,8 @@ from lbw.data.drive import DriveLog, DriveTruth
 from lbw.data.hidden import CauseConfig, CauseMap, future_path, label_causes
 from lbw.data.tracks import TrackHistory, track_histories
 from lbw.geometry import box_corners, world_to_local, wrap_angle
+from lbw.perception.ego import EgoPerception
 from lbw.perception.lidar import HitKind
-from lbw.sim.pedestrians import PedestrianConfig
 from lbw.sim.town import Town
 from lbw.sim.vehicles import VehicleParams
 from lbw.sim.world import DT
@@ -92,15 +92,13 @@ class PerceivedScenes:
     lights it saw and its visibility polygon. Box corners and polygons are computed once for the
     whole drive (rendering BEVs while training is the hot path)."""
 
-    def __init__(
-        self, log: DriveLog, vehicle: VehicleParams | None = None, pedestrian_radius: float | None = None
-    ):
+    def __init__(self, log: DriveLog, perception: EgoPerception | None = None):
         self.log = log
-        self.vehicle = vp = vehicle or VehicleParams()
-        self.pedestrian_radius = PedestrianConfig().radius if pedestrian_radius is None else pedestrian_radius
+        self.perception = p = perception or EgoPerception()  # the size priors of lbw.perception.ego.scene
+        self.pedestrian_radius = p.pedestrian_radius
         self._is_vehicle = log.det_kind == HitKind.VEHICLE
-        self._corners = box_corners(np.c_[log.det_xy, log.det_yaw], vp.length, vp.width)  # (D, 4, 2)
-        self._ego_corners = box_corners(log.ego_pose, vp.length, vp.width)  # (T, 4, 2)
+        self._corners = box_corners(np.c_[log.det_xy, log.det_yaw], p.box_length, p.box_width)  # (D, 4, 2)
+        self._ego_corners = box_corners(log.ego_pose, p.box_length, p.box_width)  # (T, 4, 2)
         self._visibility = log.visibility_polygons()  # (T, R, 2)
 
     def scene(self, frame: int, exclude: int = -1, draw_ego: bool = False) -> Scene:
@@ -344,9 +342,9 @@ def bev_iou(
         if scene.visibility is not None:
             renderer.render_visibility(a, scene.visibility, vis)
         others = np.delete(truth.pose[f].astype(np.float64), v, axis=0)
-        vp = scenes.vehicle
+        p = scenes.perception
         renderer.render_boxes(
-            renderer.affine(samples.true_pose[s]), box_corners(others, vp.length, vp.width), true
+            renderer.affine(samples.true_pose[s]), box_corners(others, p.box_length, p.box_width), true
         )
         for k, region in enumerate((vis > 0, vis == 0)):
             e, g = est[region] > 0, true[region] > 0

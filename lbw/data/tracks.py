@@ -61,6 +61,8 @@ def track_histories(log: DriveLog, kind: HitKind = HitKind.VEHICLE) -> list[Trac
     frame = log.det_frame()
     rows = np.nonzero((log.det_kind == kind) & (log.det_track >= 0))[0]
     order = rows[np.lexsort((frame[rows], log.det_track[rows]))]
+    if not len(order):  # nothing of that kind was tracked in the whole drive
+        return []
     ids, starts = np.unique(log.det_track[order], return_index=True)
     return [
         TrackHistory(int(tid), frame[sel], log.det_xy[sel], log.det_yaw[sel], sel, log.det_truth[sel])

@@ -41,6 +41,7 @@ from lbw.data.store import StoredDataset
 from lbw.data.torch_dataset import AugmentConfig, BevDataset, Source
 from lbw.model.checkpoint import MODEL_FILE, load_checkpoint, save_checkpoint
 from lbw.model.waypoint_net import Fusion, ModelConfig, WaypointNet, parameter_count, select_command
+from lbw.perception.ego import EgoPerception
 from lbw.sim.world import Traffic
 
 Progress = Callable[[float, str], None]
@@ -419,11 +420,19 @@ def _batch_loss(
     return loss
 
 
+def perception_of(meta: dict[str, Any]) -> dict[str, Any]:
+    """How the ego perceived in the training data (its drive's LiDAR and detection configs, as
+    :class:`lbw.perception.ego.EgoPerception`): the learned agent perceives the same way."""
+    drive = meta["dataset"]["config"]["drive"]
+    return EgoPerception.from_dict({"lidar": drive["lidar"], "detection": drive["detection"]}).to_dict()
+
+
 def _write_model(path: Path, model: WaypointNet, bev: BevConfig, meta: dict[str, Any]) -> None:
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    save_checkpoint(tmp, model.cpu(), bev, {"key": meta["key"], "variant": meta["config"]["variant"]})
+    extra = {"key": meta["key"], "variant": meta["config"]["variant"], "perception": perception_of(meta)}
+    save_checkpoint(tmp, model.cpu(), bev, extra)
     (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
     if path.exists():
         shutil.rmtree(path)
