@@ -47,11 +47,12 @@ import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import cv2
 import numpy as np
 
+from lbw.data.sample_arrays import EGO, LBW, Samples
 from lbw.geometry import wrap_angle
 from lbw.perception.lidar import HitKind
 from lbw.sim.lights import RED, YELLOW
@@ -59,8 +60,6 @@ from lbw.sim.town import Movement, Town, TownGrid
 
 if TYPE_CHECKING:
     from lbw.data.drive import DriveLog, DriveTruth
-    from lbw.data.samples import Samples
-    from lbw.data.store import StoredDataset
 
 
 class Cause(enum.IntEnum):
@@ -519,8 +518,6 @@ def label_causes(
     ``true_future`` as it did; ``dt`` [s] between waypoints, ``half_length`` [m] from a vehicle's
     centre to its front bumper; ``batch`` samples are computed at a time (it bounds memory and
     does not change results)."""
-    from lbw.data.samples import LBW
-
     n = len(samples)
     brakes = label_brakes(samples.speed, samples.waypoints, dt, cfg)
     perceived = np.zeros(n, np.float16)
@@ -588,13 +585,18 @@ class CauseRows:
     no_true_cause: np.ndarray  # hidden cause, and the truth has none either
 
 
-def hidden_cause_rows(dataset: StoredDataset | Samples, source: int | None = 1) -> CauseRows:
+class HasSamples(Protocol):
+    """A stored dataset (:class:`lbw.data.store.StoredDataset`), as far as the metrics need it."""
+
+    @property
+    def samples(self) -> Samples: ...
+
+
+def hidden_cause_rows(dataset: HasSamples | Samples, source: int | None = 1) -> CauseRows:
     """Row masks of a stored dataset (or its ``Samples``) for metrics on subsets, e.g. a
     trainer's loss on the LbW samples whose label brakes for a cause the ego did not see:
     ``m = hidden_cause_rows(data); loss[m.hidden_cause[rows]]``. ``source``: ``LBW`` (1, the
     default), ``EGO`` (0) or ``None`` for every sample."""
-    from lbw.data.samples import Samples
-
     s = dataset if isinstance(dataset, Samples) else dataset.samples
     rows = np.ones(len(s), np.bool_) if source is None else s.source == source
     hidden = rows & s.hidden_cause
@@ -614,8 +616,6 @@ def cause_metrics(samples: Samples, cfg: CauseConfig) -> dict[str, object]:
     perceived fraction of the region ahead, the truth's split of the hidden ones (over samples
     whose true vehicle was not respawned within the horizon), and the ego's own samples'
     figures as a reference."""
-    from lbw.data.samples import EGO, LBW
-
     def share(mask: np.ndarray, of: np.ndarray) -> float | None:
         return round(float(mask[of].mean()), 4) if of.any() else None
 

@@ -28,6 +28,7 @@ from lbw.bev.render import BevRenderer, Scene
 from lbw.data.commands import JunctionMap, infer_command
 from lbw.data.drive import DriveLog, DriveTruth
 from lbw.data.hidden import CauseConfig, CauseMap, future_path, label_causes
+from lbw.data.sample_arrays import EGO, LBW, Samples
 from lbw.data.tracks import TrackHistory, track_histories
 from lbw.geometry import box_corners, world_to_local, wrap_angle
 from lbw.perception.ego import EgoPerception
@@ -35,8 +36,6 @@ from lbw.perception.lidar import HitKind
 from lbw.sim.town import Town
 from lbw.sim.vehicles import VehicleParams
 from lbw.sim.world import DT
-
-EGO, LBW = 0, 1
 
 
 @dataclass(frozen=True)
@@ -52,39 +51,6 @@ class SampleConfig:
     @property
     def horizon(self) -> int:
         return self.waypoints * self.waypoint_step
-
-
-@dataclass(frozen=True)
-class Samples:
-    """Arrays over samples ``(S, ...)``. ``true_*`` are the simulator's truth, for evaluation."""
-
-    frame: np.ndarray  # (S,) int32
-    source: np.ndarray  # (S,) int8 EGO or LBW
-    pose: np.ndarray  # (S, 3) viewer pose the BEV is drawn from [m, m, rad]
-    exclude: np.ndarray  # (S,) int64 detection row of the viewer itself (not drawn), -1 if none
-    speed: np.ndarray  # (S,) float32 [m/s]
-    command: np.ndarray  # (S,) int8
-    waypoints: np.ndarray  # (S, K, 2) float32 [m], viewer frame
-    track: np.ndarray  # (S,) int32 track id, -1 for ego samples
-    true_index: np.ndarray  # (S,) int32 vehicle index
-    true_pose: np.ndarray  # (S, 3)
-    true_speed: np.ndarray  # (S,) float32
-    true_command: np.ndarray  # (S,) int8
-    true_waypoints: np.ndarray  # (S, K, 2) float32, in the vehicle's true frame
-    truth_valid: np.ndarray  # (S,) bool: the true vehicle was not respawned within the horizon
-    # why the label brakes (lbw.data.hidden); perceived = what the ego perceived at ``frame``
-    brakes: np.ndarray  # (S,) bool: the label slows down or stands
-    ahead_perceived: np.ndarray  # (S,) float16 fraction of the region ahead the ego perceived
-    cause: np.ndarray  # (S,) int8 hidden.Cause: the nearest perceived cause in the region ahead
-    hidden_cause: np.ndarray  # (S,) bool: brakes, and no perceived cause
-    true_cause: np.ndarray  # (S,) int8 hidden.Cause in the true region ahead (simulator truth)
-
-    def __len__(self) -> int:
-        return len(self.frame)
-
-    @staticmethod
-    def concat(parts: list[Samples]) -> Samples:
-        return Samples(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(Samples)))
 
 
 class PerceivedScenes:
