@@ -16,38 +16,47 @@ which stores each step as a job and calls ``run_step`` in a worker.
 from __future__ import annotations
 
 import enum
-import math
 import multiprocessing
 import os
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator
-
-from lbw.artifacts import config_dict, config_hash
+from lbw.ablation import (
+    DATA_SEED,
+    PRESETS,
+    TOWN02_SUITES,
+    TOWN03_SUITES,
+    TRAIN_OVERRIDES,
+    AblationSpec,
+    NoiseStudy,
+    apply_train_overrides,
+    preset,
+)
+from lbw.artifacts import config_hash
 from lbw.bench.runner import BenchConfig, bench
 from lbw.bench.runner import is_done as bench_done
-from lbw.bench.suites import SUITES
 from lbw.data.collect import CollectConfig, collect, dataset_path
 from lbw.data.drive import DriveConfig
-from lbw.sim.town_spec import TownFileError, town_path
 from lbw.sim.world import Traffic
 from lbw.tables import markdown, tables
 from lbw.train.bc import VALIDATION, TrainConfig, Variant, model_dir, model_key_for, stored_model
 
 Progress = Callable[[float, str], None]
-DATA_SEED = 0  # one dataset per budget; the training seed varies, the data does not (PROTOCOL.md)
-TOWN02_SUITES = ("nc-regular", "nc-dense", "ob")
-TOWN03_SUITES = ("t3-nc-regular", "t3-nc-dense", "t3-ob")
 EXPERT = "expert"
 ORACLE = "oracle"
 REFERENCES = (EXPERT, ORACLE)  # benches without a model: the reference rows
-__all__ = [
+__all__ = [  # the spec's names too (lbw.ablation), as the CLI and the service use them from here
+    "DATA_SEED",
+    "TOWN02_SUITES",
+    "TOWN03_SUITES",
+    "TRAIN_OVERRIDES",
     "AblationSpec",
     "NoiseStudy",
     "PRESETS",
+    "apply_train_overrides",
+    "bench_rows",
     "Step",
     "StepKind",
     "expand",
@@ -62,177 +71,10 @@ __all__ = [
 ]
 
 
-TRAIN_OVERRIDES = frozenset(f.name for f in fields(TrainConfig)) - {
-    "variant", "seed", "refurbish", "wp_noise", "sample_budget", "init",
-}  # fmt: skip
-"""The TrainConfig fields an ablation may set for all its models (``AblationSpec.train``)."""
-
-
-def apply_train_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainConfig:
-    """``cfg`` with the fields of ``overrides`` (JSON values: enums by value, ``augment`` as an
-    object), validated as TrainConfig validates itself; a ``ValueError`` names the problem."""
-    if not overrides:
-        return cfg
-    try:
-        checked = TypeAdapter(TrainConfig).validate_python({**config_dict(cfg), **overrides})
-    except ValidationError as exc:
-        problems = "; ".join(
-            ": ".join(
-                [
-                    *([".".join(map(str, e["loc"]))] if e["loc"] else []),
-                    e["msg"].removeprefix("Value error, "),
-                ]
-            )
-            for e in exc.errors()
-        )
-        raise ValueError(problems) from None
-    return replace(cfg, **{name: getattr(checked, name) for name in overrides})  # the rest exactly as given
-
-
 class StepKind(enum.StrEnum):
     COLLECT = "collect"
     TRAIN = "train"
     BENCH = "bench"
-
-
-class NoiseStudy(BaseModel):
-    """The paper's Table 3: one variant and budget under waypoint noise, with and without
-    refurbishment."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    variant: Variant = Variant.LBW_LATE
-    budget: float = Field(default=60.0, gt=0, description="minutes")
-    wp_noise: float = Field(default=1.0, ge=0, description="[m]")
-    refurbish: float = Field(default=0.5, ge=0, le=1, description="beta")
-
-
-class AblationSpec(BaseModel):
-    """Variants x budgets x seeds x (refurbish x wp_noise) x suites. Rows with refurbishment or
-    waypoint noise make the paper's Table 3; the plain rows Table 1."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    variants: list[Variant] = Field(min_length=1)
-    budgets: list[float] = Field(min_length=1, description="minutes of ego driving in the training town")
-    seeds: list[int] = Field(default=[0], min_length=1, description="training seeds")
-    suites: list[str] = Field(default=list(TOWN02_SUITES), min_length=1)
-    episodes: int | None = Field(default=None, ge=1, description="first N episodes of each suite")
-    refurbish: list[float | None] = Field(default=[None], min_length=1, description="betas; null = off")
-    wp_noise: list[float] = Field(default=[0.0], min_length=1, description="[m] noise on LbW labels")
-    sample_budget: int | None = Field(default=None, ge=1, description="training samples per model")
-    town: str = "Town01"
-    traffic: Traffic = Traffic.DENSE
-    validate_models: bool = Field(
-        default=True, description="measure val_l1 on the held-out Town01 collection"
-    )
-    expert: bool = Field(default=True, description="also bench the expert: the reference row")
-    oracle: bool = Field(
-        default=True,
-        description="also bench the oracle (true-route waypoints through the controller): "
-        "what the controller alone costs",
-    )
-    bench_seed: int = 0
-    record_episodes: int = Field(
-        default=2, ge=0, description="Rerun recordings of each bench's first N episodes"
-    )
-    adaptation_minutes: float = Field(default=10.0, gt=0, description="Town03 data for the t3 suites")
-    adaptation_samples: int = Field(default=50_000, ge=1, description="fine-tuning samples per model")
-    noise_study: NoiseStudy | None = None
-    data_seed: int = Field(
-        default=DATA_SEED,
-        ge=0,
-        description="seed of every collection (traffic, spawns); the training seeds vary, the data does not",
-    )
-    train: dict[str, Any] = Field(
-        default_factory=dict,
-        description="TrainConfig fields for every model the plan trains: "
-        + ", ".join(sorted(TRAIN_OVERRIDES))
-        + " (the grid sets variant, seed, refurbish, wp_noise, sample_budget and init)",
-    )
-
-    @field_validator("train")
-    @classmethod
-    def _train_fields(cls, v: dict[str, Any]) -> dict[str, Any]:
-        unknown = sorted(set(v) - TRAIN_OVERRIDES)
-        if unknown:
-            raise ValueError(
-                f"unknown or grid-set training field(s) {', '.join(unknown)}; "
-                f"settable: {', '.join(sorted(TRAIN_OVERRIDES))}"
-            )
-        apply_train_overrides(TrainConfig(), v)  # refused here, not in the training job
-        return v
-
-    @field_validator("budgets")
-    @classmethod
-    def _positive_budgets(cls, v: list[float]) -> list[float]:
-        if any(not math.isfinite(b) or b <= 0 for b in v):
-            raise ValueError("every budget must be a positive number of minutes")
-        return v
-
-    @field_validator("suites")
-    @classmethod
-    def _known_suites(cls, v: list[str]) -> list[str]:
-        unknown = [s for s in v if s not in SUITES]
-        if unknown:
-            raise ValueError(f"unknown suite(s) {', '.join(unknown)}; available: {', '.join(SUITES)}")
-        return v
-
-    @field_validator("town")
-    @classmethod
-    def _known_town(cls, v: str) -> str:
-        try:
-            town_path(v)  # a shipped town's name or a town file: refused here, not at the collect step
-        except TownFileError as exc:
-            raise ValueError(str(exc)) from None
-        return v
-
-    @field_validator("refurbish")
-    @classmethod
-    def _betas(cls, v: list[float | None]) -> list[float | None]:
-        if any(b is not None and not 0.0 <= b <= 1.0 for b in v):
-            raise ValueError("every refurbish beta must be in [0, 1] (or null for none)")
-        return v
-
-    @field_validator("wp_noise")
-    @classmethod
-    def _noise(cls, v: list[float]) -> list[float]:
-        if any(not math.isfinite(s) or s < 0 for s in v):
-            raise ValueError("every wp_noise must be >= 0 m")
-        return v
-
-
-PRESETS: dict[str, AblationSpec] = {
-    # PROTOCOL.md's full design: Table 1 (4 variants x 3 budgets x 3 seeds x 3 suites x 50 episodes),
-    # Table 2 (the 60-minute models fine-tuned on 10 minutes of Town03, 3 Town03 suites) and
-    # Table 3 (lbw-late on 60 minutes with 1 m waypoint noise, with and without refurbishment).
-    "paper": AblationSpec(
-        variants=list(Variant),
-        budgets=[60, 30, 10],
-        seeds=[0, 1, 2],
-        suites=[*TOWN02_SUITES, *TOWN03_SUITES],
-        noise_study=NoiseStudy(),
-    ),
-    # Answers "does LbW beat Ego at 10 minutes?" with power: one budget, three training seeds, every
-    # episode of NC-R, NC-D and OB, the plain and the late-fusion LbW variant and the late one
-    # refurbished at beta 0.5 (late fusion is the paper's best variant; the choice reads none of
-    # our test scores), 100k samples per model. Paired comparisons with CIs (lbw.stats).
-    "quick": AblationSpec(
-        variants=[Variant.EGO, Variant.LBW, Variant.LBW_LATE],
-        budgets=[10],
-        seeds=[0, 1, 2],
-        suites=list(TOWN02_SUITES),
-        sample_budget=100_000,
-        noise_study=NoiseStudy(variant=Variant.LBW_LATE, budget=10, wp_noise=0.0, refurbish=0.5),
-    ),
-}
-
-
-def preset(name: str) -> AblationSpec:
-    try:
-        return PRESETS[name]
-    except KeyError:
-        raise ValueError(f"unknown preset {name!r}; choose {' or '.join(PRESETS)}") from None
 
 
 @dataclass(frozen=True)
