@@ -3,18 +3,17 @@ object; progress goes to stderr."""
 
 from __future__ import annotations
 
-import enum
 import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, NoReturn, TypeVar
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from lbw.cli_common import JsonOpt, choice, emit, err, fail, progress_bar, suite_specs
+from lbw.cli_run import bench_cmd, collect_cmd, train_cmd
 from lbw.sim.town_spec import TownFileError
 
 if TYPE_CHECKING:
@@ -26,44 +25,6 @@ app = typer.Typer(
     no_args_is_help=True,
     help="LbW Lab: Learning by Watching on a 2D driving simulator.",
 )
-err = Console(stderr=True)
-
-E = TypeVar("E", bound=enum.Enum)
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object as the last line.")]
-
-
-def _fail(message: str) -> NoReturn:
-    err.print("[red]error:[/red] ", end="")
-    err.print(message, markup=False, highlight=False, soft_wrap=True)
-    raise typer.Exit(2)
-
-
-def _choice(kind: type[E], value: str, what: str) -> E:
-    """``value`` as a member of the string enum ``kind``, or exit naming the choices."""
-    try:
-        return kind(value)
-    except ValueError:
-        names = [str(m.value) for m in kind]
-        _fail(f"unknown {what} {value!r}; choose {', '.join(names[:-1])} or {names[-1]}")
-
-
-def _emit(result: dict, as_json: bool) -> None:
-    if as_json:
-        print(json.dumps(result))
-    else:
-        for k, v in result.items():
-            print(f"{k:>20}: {v}")
-
-
-def _progress() -> Progress:
-    return Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=err,
-        transient=False,
-    )
 
 
 @app.command("sim-bench")
@@ -77,16 +38,16 @@ def sim_bench(
     """World steps per second with every background vehicle's expert running (one process)."""
     from lbw.sim.world import DT, Traffic, World, WorldConfig
 
-    traffic_v = _choice(Traffic, traffic, "traffic")
+    traffic_v = choice(Traffic, traffic, "traffic")
     try:
         world = World(WorldConfig(town=town, traffic=traffic_v, seed=seed))
     except TownFileError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     steps = max(int(round(seconds / DT)), 1)
     for _ in range(20):
         world.step()  # warm-up
     start = time.perf_counter()
-    with _progress() as bar:
+    with progress_bar() as bar:
         task = bar.add_task(f"{world.town.name} {traffic}", total=steps)
         for k in range(steps):
             world.step()
@@ -94,7 +55,7 @@ def sim_bench(
                 bar.update(task, completed=k)
         bar.update(task, completed=steps)
     wall = time.perf_counter() - start
-    _emit(
+    emit(
         {
             "town": world.town.name,
             "traffic": str(traffic_v),
@@ -106,25 +67,6 @@ def sim_bench(
         },
         as_json,
     )
-
-
-def _suite_specs(suite: str, town: str | None, episodes: int | None) -> tuple[str, list]:
-    """The town and the (first ``episodes``) episode specs of ``suite``, or a clear exit."""
-    from lbw.bench.suites import SuiteError, get_suite, suite_episodes
-    from lbw.sim.town import load_town
-
-    try:
-        s = get_suite(suite)
-        town_name = town or s.default_town
-        load_town(town_name)
-        specs = suite_episodes(s, town_name)
-    except (SuiteError, TownFileError) as exc:
-        _fail(str(exc))
-    if episodes is not None:
-        if episodes < 1:
-            _fail("--episodes must be >= 1")
-        specs = specs[:episodes]
-    return town_name, specs
 
 
 def _run_expert_episode(spec):  # top level: picklable for the process pool
@@ -145,16 +87,16 @@ def expert(
     from lbw.bench.episode import Outcome
     from lbw.bench.summary import summarize
 
-    town_name, specs = _suite_specs(suite, town, episodes)
+    town_name, specs = suite_specs(suite, town, episodes)
     start = time.perf_counter()
     results = []
-    with _progress() as bar, ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+    with progress_bar() as bar, ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
         task = bar.add_task(f"expert {suite} {town_name}", total=len(specs))
         for r in pool.map(_run_expert_episode, specs):
             results.append(r)
             bar.advance(task)
     summary = summarize(results)
-    _emit(
+    emit(
         {
             "suite": suite,
             "town": town_name,
@@ -174,235 +116,9 @@ def expert(
     )
 
 
-@app.command("collect")
-def collect_cmd(
-    town: Annotated[str, typer.Option(help="Town name or town file")] = "Town01",
-    minutes: Annotated[float, typer.Option(help="Simulated minutes of driving")] = 10.0,
-    seed: Annotated[int, typer.Option(help="World, traffic and sensor-noise seed")] = 0,
-    traffic: Annotated[str, typer.Option(help="empty | regular | dense")] = "dense",
-    record: Annotated[
-        bool, typer.Option("--record", help="Also record the drive's first minute to `<dataset>/drive.rrd`")
-    ] = False,
-    record_ego_model: Annotated[
-        Path | None, typer.Option(help="With --record: an ego model whose refurbished waypoints are recorded")
-    ] = None,
-    as_json: JsonOpt = False,
-) -> None:
-    """Drive the expert ego for M simulated minutes and store its ego and LbW samples in
-    `runs/datasets/<config hash>/` (reused when it exists)."""
-    from lbw.data.collect import CollectConfig, collect
-    from lbw.data.drive import DriveConfig
-    from lbw.sim.town import load_town
-    from lbw.sim.world import Traffic
-
-    if not minutes > 0:
-        _fail(f"--minutes must be > 0, got {minutes}")
-    traffic_kind = _choice(Traffic, traffic, "traffic")
-    try:
-        load_town(town)
-    except TownFileError as exc:
-        _fail(str(exc))
-    cfg = CollectConfig(drive=DriveConfig(town=town, minutes=minutes, seed=seed, traffic=traffic_kind))
-    with _progress() as bar:
-        task = bar.add_task(f"collect {town} {minutes:g} min {traffic}", total=1000)
-        result = collect(
-            cfg, on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m)
-        )
-        summary = result.summary()
-        if record:
-            summary |= _record_drive(result.path, record_ego_model, bar)
-    _emit(summary, as_json)
-
-
-def _record_drive(dataset: Path, ego_model: Path | None, bar: Progress) -> dict:
-    """Record a sample of the collected drive next to it; its size and size per minute."""
-    from lbw.data.store import read_dataset
-    from lbw.model.checkpoint import CheckpointError
-    from lbw.record.dataset import record_drive
-    from lbw.record.verify import read_recording
-    from lbw.sim.world import DT
-
-    task = bar.add_task("recording", total=1000)
-    start = time.perf_counter()
-    try:
-        path = record_drive(
-            read_dataset(dataset),
-            dataset / "drive.rrd",
-            ego_model=ego_model,
-            on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m),
-        )
-    except (CheckpointError, ValueError) as exc:
-        _fail(str(exc))
-    info = read_recording(path)
-    frames = info.entities["/ego/bev"].rows
-    return {
-        "recording": str(path),
-        "recording_bytes": info.bytes,
-        "recording_mb_per_min": round(info.bytes / 1e6 / max(frames * DT / 60.0, 1e-9), 3),
-        "recording_wall_s": round(time.perf_counter() - start, 2),
-    }
-
-
-def _dataset_arg(value: str):
-    """A dataset folder, or the key of one under runs/datasets/."""
-    from lbw.artifacts import runs_dir
-    from lbw.data.store import read_dataset
-
-    path = Path(value)
-    if not path.exists() and (runs_dir() / "datasets" / value).exists():
-        path = runs_dir() / "datasets" / value
-    return read_dataset(path)
-
-
-@app.command("train")
-def train_cmd(
-    variant: Annotated[str, typer.Option(help="ego | lbw | lbw-early | lbw-late")],
-    data: Annotated[str, typer.Option(help="Dataset folder (or its key under runs/datasets)")],
-    seed: Annotated[int, typer.Option(help="Initialisation, shuffling and augmentation seed")] = 0,
-    refurbish: Annotated[
-        float | None, typer.Option(help="Refurbish LbW labels with this beta (0..1)")
-    ] = None,
-    wp_noise: Annotated[float, typer.Option(help="Gaussian noise [m] on the LbW labels")] = 0.0,
-    epochs: Annotated[int | None, typer.Option(help="Epochs (default: from --samples)")] = None,
-    samples: Annotated[
-        int | None, typer.Option(help="Samples to draw in training when --epochs is not given")
-    ] = None,
-    watched_loss: Annotated[
-        str, typer.Option(help="inferred (LbW) | min-over-commands (LAV) for watched vehicles")
-    ] = "inferred",
-    speed_input: Annotated[
-        bool, typer.Option("--speed-input/--no-speed-input", help="Tile the ego speed into the net (LBC)")
-    ] = False,
-    speed_loss: Annotated[
-        float, typer.Option(help="Weight of a speed-prediction head's L1 (CILRS); needs --speed-input")
-    ] = 0.0,
-    speed_dropout: Annotated[
-        float,
-        typer.Option(help="Probability that a training sample's speed input reads 0; needs --speed-input"),
-    ] = 0.0,
-    keep_stopped: Annotated[
-        float | None, typer.Option(help="Fraction of standing-and-staying samples drawn per epoch")
-    ] = None,
-    val: Annotated[
-        str,
-        typer.Option(help="Validation dataset; 'standard' collects the held-out Town01 one; 'none'"),
-    ] = "standard",
-    device: Annotated[str, typer.Option(help="auto (CUDA if present) | cpu | cuda")] = "auto",
-    as_json: JsonOpt = False,
-) -> None:
-    """Train a waypoint policy on a collection; the model lands in `runs/models/<hash>/` (reused
-    when it exists). val_l1 is measured on the ego samples of a held-out Town01 collection (5
-    minutes, dense traffic, data seed 100: the training town, never the test towns)."""
-    from lbw.data.collect import collect
-    from lbw.data.store import DatasetError
-    from lbw.train.bc import VALIDATION, TrainConfig, Variant, WatchedLoss, train
-
-    kind = _choice(Variant, variant, "variant")
-    loss_kind = _choice(WatchedLoss, watched_loss, "--watched-loss")
-    if device not in ("auto", "cpu") and not device.startswith("cuda"):
-        _fail(f"unknown --device {device!r}; choose auto, cpu or cuda")
-    if samples is not None and samples < 1:
-        _fail("--samples must be >= 1")
-    try:
-        cfg = TrainConfig(
-            variant=kind,
-            seed=seed,
-            epochs=epochs,
-            refurbish=refurbish,
-            wp_noise=wp_noise,
-            watched_loss=loss_kind,
-            sample_budget=samples or TrainConfig.sample_budget,
-            speed_input=speed_input,
-            speed_loss=speed_loss,
-            speed_dropout=speed_dropout,
-            keep_stopped=TrainConfig.keep_stopped if keep_stopped is None else keep_stopped,
-        )
-    except ValueError as exc:
-        _fail(str(exc))
-    try:
-        dataset = _dataset_arg(data)
-    except DatasetError as exc:
-        _fail(str(exc))
-    with _progress() as bar:
-        val_set = None
-        if val == "town02":
-            _fail(
-                "the validation drive is a held-out Town01 collection now "
-                "(no choice may read the test town): use --val standard"
-            )
-        if val == "standard":
-            task = bar.add_task("validation set (Town01, held out)", total=1000)
-            path = collect(
-                VALIDATION, on_progress=lambda f, m: bar.update(task, completed=int(1000 * f))
-            ).path
-            val_set = _dataset_arg(str(path))
-        elif val != "none":
-            try:
-                val_set = _dataset_arg(val)
-            except DatasetError as exc:
-                _fail(str(exc))
-        task = bar.add_task(f"train {variant}", total=1000)
-        try:
-            result = train(
-                cfg,
-                dataset,
-                val=val_set,
-                device=device,
-                on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m),
-            )
-        except ValueError as exc:
-            _fail(str(exc))
-    _emit(result.summary(), as_json)
-
-
-@app.command("bench")
-def bench_cmd(
-    model: Annotated[
-        str,
-        typer.Option(
-            help="A model folder or model.pt, 'expert', or 'oracle' "
-            "(true-route waypoints through the controller)"
-        ),
-    ],
-    suite: Annotated[str, typer.Option(help="nc-empty | nc-regular | nc-dense | ob | t3-...")],
-    seed: Annotated[int, typer.Option(help="Seed of the agent's perception noise")] = 0,
-    town: Annotated[str | None, typer.Option(help="Town (default: the suite's test town)")] = None,
-    episodes: Annotated[int | None, typer.Option(help="Run only the first N episodes")] = None,
-    workers: Annotated[int, typer.Option(help="Worker processes (one torch thread each)")] = 2,
-    batch: Annotated[int, typer.Option(help="Episodes a worker steps together (one model call)")] = 8,
-    record: Annotated[
-        bool, typer.Option("--record", help="Write one Rerun .rrd per episode (reruns them; lbw view FILE)")
-    ] = False,
-    as_json: JsonOpt = False,
-) -> None:
-    """Drive a suite's episodes with a trained model (or the expert, or the oracle: the waypoints
-    a perfect network would predict, through the same controller) as the ego; finished episodes
-    are stored in `runs/bench/<hash>/` and never rerun."""
-    from lbw.bench.runner import BenchConfig, BenchError, bench
-    from lbw.model.checkpoint import CheckpointError
-
-    town_name, specs = _suite_specs(suite, town, episodes)
-    for name, value in (("--batch", batch), ("--workers", workers)):
-        if value < 1:
-            _fail(f"{name} must be >= 1")
-    config = BenchConfig(model=model, suite=suite, town=town_name, seed=seed, episodes=len(specs))
-    try:
-        config.model_file()  # a missing model is refused before a progress bar is drawn
-    except BenchError as exc:
-        _fail(str(exc))
-    with _progress() as bar:
-        task = bar.add_task(f"bench {Path(model).name} {suite} {town_name}", total=len(specs))
-        try:
-            result = bench(
-                config,
-                workers=workers,
-                batch=batch,
-                record=record,
-                on_progress=lambda f, m: bar.update(task, completed=round(f * len(specs))),
-            )
-        except (BenchError, CheckpointError) as exc:
-            _fail(str(exc))
-    _emit({**result.summary(), "failures": result.failures()}, as_json)
+app.command("collect")(collect_cmd)
+app.command("train")(train_cmd)
+app.command("bench")(bench_cmd)
 
 
 def _ablation_spec(preset: str | None, spec: Path | None) -> AblationSpec:
@@ -413,11 +129,11 @@ def _ablation_spec(preset: str | None, spec: Path | None) -> AblationSpec:
     from lbw.pipeline import preset as get_preset
 
     if (preset is None) == (spec is None):
-        _fail("give exactly one of --preset and --spec")
+        fail("give exactly one of --preset and --spec")
     try:
         return get_preset(preset) if preset else AblationSpec.model_validate_json(spec.read_text())  # type: ignore[union-attr]
     except (ValueError, OSError, pydantic.ValidationError) as exc:
-        _fail(f"bad ablation spec: {exc}")
+        fail(f"bad ablation spec: {exc}")
 
 
 @app.command("ablate")
@@ -435,10 +151,10 @@ def ablate_cmd(
 
     ablation = _ablation_spec(preset, spec)
     if workers < 1:
-        _fail("--workers must be >= 1")
+        fail("--workers must be >= 1")
     steps = expand(ablation)
     start = time.perf_counter()
-    with _progress() as bar:
+    with progress_bar() as bar:
         task = bar.add_task(f"ablation: {len(steps)} steps", total=len(steps))
 
         def on_step(step, status, result) -> None:
@@ -450,7 +166,7 @@ def ablate_cmd(
         try:
             results = run_plan(steps, workers=workers, on_step=on_step)
         except Exception as exc:  # a step failed: the finished ones stay cached
-            _fail(f"ablation stopped: {type(exc).__name__}: {exc}")
+            fail(f"ablation stopped: {type(exc).__name__}: {exc}")
     spec_json = ablation.model_dump(mode="json")
     command = f"lbw ablate --preset {preset}" if preset else f"lbw ablate --spec {spec}"
     report = {
@@ -469,7 +185,7 @@ def ablate_cmd(
     for path in [folder / "results.json", *([out] if out else [])]:
         path.write_text(json.dumps(report, indent=1) + "\n")
     err.print(markdown(report), highlight=False, markup=False)
-    _emit(
+    emit(
         report
         if as_json
         else {"steps": len(steps), "wall_s": report["wall_s"], "results": str(folder / "results.json")},
@@ -494,14 +210,14 @@ def tables_cmd(
     try:
         results = stored_results(steps)
     except ValueError as exc:
-        _fail(f"{exc}; run `lbw ablate {which}` first")
+        fail(f"{exc}; run `lbw ablate {which}` first")
     command = f"lbw tables {which}" + (f" --out {out}" if out else "")
     report = results_report(ablation, steps, results, preset_name=preset, commands=[command])
     text = json.dumps(report, indent=1) + "\n"
     if out:
         out.write_text(text)
     err.print(markdown(report), highlight=False, markup=False)
-    _emit(report if as_json else {"steps": len(steps), "out": str(out) if out else None}, as_json)
+    emit(report if as_json else {"steps": len(steps), "out": str(out) if out else None}, as_json)
 
 
 @app.command("figure")
@@ -516,7 +232,7 @@ def figure(
     """Draw a figure. ``town``: lanes, lights, crosswalks, buildings, suite routes and traffic;
     ``bev``: the paper's Fig. 2 (scene, LiDAR, ego BEV, a watched car's estimated BEV)."""
     if kind not in ("town", "bev"):
-        _fail(f"unknown figure {kind!r}; available: town, bev")
+        fail(f"unknown figure {kind!r}; available: town, bev")
     if kind == "bev":
         from lbw.figures import save_png
         from lbw.figures_bev import bev_figure
@@ -524,17 +240,17 @@ def figure(
         try:
             img = bev_figure(town, seed=seed, seconds=seconds)
         except ValueError as exc:  # TownFileError included
-            _fail(str(exc))
+            fail(str(exc))
         err.print(f"wrote {save_png(img, out)}")
         return
     from lbw.figures import ROUTE_COLORS, draw_agents, draw_lights, draw_route, draw_town, save_png
     from lbw.sim.world import DT, Traffic, World, WorldConfig
 
-    traffic_kind = _choice(Traffic, traffic, "traffic")
+    traffic_kind = choice(Traffic, traffic, "traffic")
     try:
         world = World(WorldConfig(town=town, traffic=traffic_kind, seed=seed))
     except TownFileError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     for _ in range(int(seconds / DT)):
         world.step()
     img, cv = draw_town(world.town, px_per_m=3.0)
@@ -567,14 +283,14 @@ def view(
     try:
         check_recording(file)
     except RecordingError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     try:
         if has_display() and not web:
             raise typer.Exit(open_native(file))
         err.print("preparing the web viewer (extracted once per rerun version)")
         server = RecordingServer({file.name: file.resolve()}, port=port)
     except ViewerError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     url = server.url()
     print(url, flush=True)
     if not no_browser:
