@@ -194,14 +194,15 @@ def settle_ablation(session: Session, ablation_id: int | None) -> None:
 
 
 def _tables(ablation: Ablation, jobs: Sequence[Job]) -> dict[str, Any] | None:
+    """The ablation's tables from its succeeded bench jobs: each job row keeps its step's tags
+    (the cell it is a result of), so nothing is re-expanded."""
     try:
-        plan = pipeline.expand(pipeline.AblationSpec.model_validate(ablation.spec))
-        results = {
-            j.key: j.result
+        rows = [
+            (j.tags, j.result)
             for j in jobs
-            if j.status == JobStatus.SUCCEEDED and j.key and j.result is not None
-        }
-        return pipeline.tables(pipeline.bench_rows(plan, results))
+            if j.kind == JobKind.BENCH and j.status == JobStatus.SUCCEEDED and j.result is not None
+        ]
+        return pipeline.tables(rows)
     except Exception:  # a table that cannot be built must not lose the jobs' results
         log.exception("ablation %s: tables failed", ablation.id)
         return None
