@@ -29,6 +29,7 @@ from lbw.record.blueprint import drive_blueprint
 from lbw.sim.town import load_town
 from lbw.sim.vehicles import VehicleParams
 from lbw.sim.world import DT
+from lbw.train.refurbish import refurbish
 
 Progress = Callable[[float, str], None]
 VISIBLE_OUTLINE = "world/visibility"  # the ego's LiDAR visibility polygon [m], world frame
@@ -182,7 +183,7 @@ class DriveRecorder:
             return None
         samples, beta = self.data.samples, self.config.refurbish_beta
         pred = self.agent.predict(planes, samples.speed[rows], samples.command[rows].astype(np.int64))
-        return (beta * samples.waypoints[rows] + (1.0 - beta) * pred).astype(np.float32)
+        return refurbish(samples.waypoints[rows], pred, beta)
 
     def close(self) -> Path:
         s.close_stream(self.rec)

@@ -43,6 +43,7 @@ from lbw.model.checkpoint import MODEL_FILE, load_checkpoint, save_checkpoint
 from lbw.model.waypoint_net import Fusion, ModelConfig, WaypointNet, parameter_count, select_command
 from lbw.perception.ego import EgoPerception
 from lbw.sim.world import Traffic
+from lbw.train.refurbish import refurbish
 
 Progress = Callable[[float, str], None]
 MODEL_VERSION = 1  # bump when training code changes what a config produces
@@ -252,7 +253,7 @@ def refurbished_labels(
     )
     pred = predict(ego_model, view, device)
     observed = dataset.waypoints[lbw_rows]
-    return lbw_rows, (beta * observed + (1.0 - beta) * pred).astype(np.float32)
+    return lbw_rows, refurbish(observed, pred, beta)
 
 
 def train(
