@@ -31,8 +31,8 @@ import numpy as np
 import torch
 
 from lbw.control.pid import ControllerConfig, target_speed
+from lbw.data.cause_metrics import hidden_cause_rows
 from lbw.data.collect import collect
-from lbw.data.hidden import hidden_cause_rows
 from lbw.data.store import read_dataset
 from lbw.data.torch_dataset import BevDataset, Source
 from lbw.model.checkpoint import load_checkpoint

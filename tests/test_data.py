@@ -11,9 +11,10 @@ import pytest
 import torch
 
 import lbw
+from lbw.data.cause_metrics import hidden_cause_rows
+from lbw.data.causes import Cause
 from lbw.data.collect import CollectConfig, collect
 from lbw.data.drive import DriveConfig, drive
-from lbw.data.hidden import Cause, hidden_cause_rows
 from lbw.data.samples import EGO, LBW
 from lbw.data.store import DATA_FILE, META_FILE, DatasetError, read_dataset
 from lbw.data.torch_dataset import AugmentConfig, BevDataset

@@ -12,17 +12,11 @@ import numpy as np
 import pytest
 import shapely
 
+from lbw.data.cause_metrics import hidden_cause_rows
+from lbw.data.causes import Cause, CauseConfig, CauseMap
+from lbw.data.corridor import future_path
 from lbw.data.drive import DriveLog, DriveTruth
-from lbw.data.hidden import (
-    Cause,
-    CauseConfig,
-    CauseMap,
-    future_path,
-    hidden_cause_rows,
-    in_visibility,
-    label_brakes,
-    label_causes,
-)
+from lbw.data.hidden import in_visibility, label_brakes, label_causes
 from lbw.data.samples import EGO, LBW, Samples
 from lbw.geometry import box_corners, world_to_local
 from lbw.perception.lidar import HitKind

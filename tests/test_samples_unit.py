@@ -15,9 +15,10 @@ import pytest
 
 import lbw.data.samples as samples_module
 from lbw.bev.render import BevConfig, BevRenderer
+from lbw.data.causes import CauseConfig, CauseMap
 from lbw.data.commands import JunctionMap
 from lbw.data.drive import DriveLog, DriveTruth
-from lbw.data.hidden import CauseConfig, CauseMap, LabelCauses
+from lbw.data.hidden import LabelCauses
 from lbw.data.samples import (
     EGO,
     LBW,

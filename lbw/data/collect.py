@@ -16,8 +16,8 @@ import numpy as np
 
 from lbw.artifacts import code_version, config_dict, config_hash, runs_dir
 from lbw.bev.render import BevConfig, BevRenderer
+from lbw.data.cause_metrics import cause_metrics
 from lbw.data.drive import DriveConfig, drive
-from lbw.data.hidden import cause_metrics
 from lbw.data.samples import (
     EGO,
     LBW,

@@ -25,9 +25,11 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from lbw.bev.render import BevRenderer, Scene
+from lbw.data.causes import CauseConfig, CauseMap
 from lbw.data.commands import JunctionMap, infer_command
+from lbw.data.corridor import future_path
 from lbw.data.drive import DriveLog, DriveTruth
-from lbw.data.hidden import CauseConfig, CauseMap, future_path, label_causes
+from lbw.data.hidden import label_causes
 from lbw.data.sample_arrays import EGO, LBW, Samples
 from lbw.data.tracks import TrackHistory, track_histories
 from lbw.geometry import box_corners, world_to_local, wrap_angle
