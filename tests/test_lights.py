@@ -7,8 +7,8 @@ import pytest
 from shapely.geometry import LineString
 
 from lbw.sim.lights import LightConfig, LightState, TrafficLights
+from lbw.sim.signal_phases import CONFLICT_DISTANCE
 from lbw.sim.town import JunctionKind, load_town
-from lbw.sim.town_builder import CONFLICT_DISTANCE
 
 DT = 0.1
 CFG = LightConfig()
