@@ -51,7 +51,8 @@ HW_CONFIG = {
 
 def bench_ours(steps: int, repeats: int) -> tuple[float, int, int]:
     """Median steps/s, and the (vehicles, pedestrians) simulated."""
-    from lbw.sim.world import World, WorldConfig
+    from lbw.sim.world import World
+    from lbw.sim.world_types import WorldConfig
 
     rates = []
     for seed in range(repeats):

@@ -16,7 +16,8 @@ import sys
 from collections import Counter
 
 from lbw.sim._expert_kernel import queue_heads
-from lbw.sim.world import DT, EventType, World, WorldConfig
+from lbw.sim.world import World
+from lbw.sim.world_types import DT, EventType, WorldConfig
 
 REASONS = ["free", "vehicle", "pedestrian", "light", "yield", "box", "route_end"]
 

@@ -20,7 +20,8 @@ from lbw.bench.suites import ROUTES_FORMAT, ROUTES_VERSION, routes_path
 from lbw.sim.maneuvers import adaptation_split
 from lbw.sim.planner import NoRouteError, RouteAnchor, plan_route
 from lbw.sim.town import load_town
-from lbw.sim.world import COLLISIONS, World, WorldConfig
+from lbw.sim.world import World
+from lbw.sim.world_types import COLLISIONS, WorldConfig
 
 LENGTHS = {"Town01": (250.0, 600.0), "Town02": (150.0, 400.0), "Town03": (250.0, 600.0)}
 SET_SEEDS = {"nocrash": 11, "ob": 22}

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from lbw.record.streams import EGO_POSE
 from lbw.record.verify import read_recording
-from lbw.sim.world import DT
+from lbw.sim.world_types import DT
 
 
 def main() -> None:

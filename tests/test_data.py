@@ -19,7 +19,7 @@ from lbw.data.samples import EGO, LBW
 from lbw.data.store import DATA_FILE, META_FILE, DatasetError, read_dataset
 from lbw.data.torch_dataset import AugmentConfig, BevDataset
 from lbw.geometry import local_to_world, world_to_local
-from lbw.sim.world import DT, Traffic
+from lbw.sim.world_types import DT, Traffic
 
 CFG = CollectConfig(drive=DriveConfig(town="Town01", minutes=0.25, seed=3, traffic=Traffic.DENSE))
 

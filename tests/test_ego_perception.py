@@ -15,7 +15,7 @@ from lbw.data.store import read_dataset
 from lbw.model.checkpoint import load_checkpoint
 from lbw.perception.ego import EgoPerception, perceive, scene
 from lbw.perception.lidar import LidarConfig
-from lbw.sim.world import Traffic
+from lbw.sim.world_types import Traffic
 from lbw.train.bc import TrainConfig, Variant, train
 
 

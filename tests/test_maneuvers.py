@@ -8,7 +8,8 @@ import pytest
 from lbw.data.drive import DriveConfig, drive
 from lbw.sim.maneuvers import adaptation_split
 from lbw.sim.town import LaneKind, Movement, load_town
-from lbw.sim.world import Traffic, World, WorldConfig
+from lbw.sim.world import World
+from lbw.sim.world_types import Traffic, WorldConfig
 
 
 def test_held_out_maneuvers_of_town03() -> None:

@@ -30,7 +30,7 @@ from lbw.record.dataset import assign_slots, record_drive
 from lbw.record.episode import EpisodeRecorder
 from lbw.record.verify import component_values, read_recording, rrd_verify
 from lbw.record.viewer import LOOPBACK, RecordingServer, free_port, viewer_assets
-from lbw.sim.world import Traffic
+from lbw.sim.world_types import Traffic
 
 SPEC = EpisodeSpec("nc-regular", "Town02", 1, 0)
 runner = CliRunner()

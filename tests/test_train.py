@@ -18,7 +18,7 @@ from lbw.data.store import read_dataset
 from lbw.data.torch_dataset import BevDataset, Source
 from lbw.model.checkpoint import load_checkpoint
 from lbw.model.waypoint_net import ModelConfig, WaypointNet
-from lbw.sim.world import Traffic
+from lbw.sim.world_types import Traffic
 from lbw.train.bc import (
     TrainConfig,
     Variant,

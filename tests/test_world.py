@@ -13,7 +13,8 @@ from lbw.geometry import box_corners
 from lbw.sim.lights import LightState
 from lbw.sim.planner import RouteAnchor, plan_route
 from lbw.sim.town import JunctionKind, LaneKind, load_town
-from lbw.sim.world import Event, EventType, World, WorldConfig
+from lbw.sim.world import World
+from lbw.sim.world_types import Event, EventType, WorldConfig
 
 BRAKE = np.array([0.0, 0.0, 1.0])
 
@@ -232,7 +233,7 @@ def _pymunk_rays(
 ) -> tuple[np.ndarray, list]:
     """segment_query_first for every ray; the casting vehicle's own box is put in a shape group the
     query filter shares (a ray starting inside a shape reports it at alpha 0)."""
-    own = next(s for s, (kind, i) in w._shape_owner.items() if kind == 1 and i == skip_vehicle)
+    own = next(s for s, (kind, i) in w.collisions.shape_owner.items() if kind == 1 and i == skip_vehicle)
     saved = own.filter
     own.filter = pymunk.ShapeFilter(group=7, categories=saved.categories, mask=saved.mask)
     try:
@@ -242,7 +243,7 @@ def _pymunk_rays(
             hit = w.space.segment_query_first(tuple(origin), tuple(end), 0.0, pymunk.ShapeFilter(group=7))
             if hit is not None:
                 out[k] = hit.alpha * RAY
-            shapes.append(None if hit is None else w._shape_owner[hit.shape])
+            shapes.append(None if hit is None else w.collisions.shape_owner[hit.shape])
         return out, shapes
     finally:
         own.filter = saved

@@ -27,7 +27,8 @@ from lbw.control.pid import ControllerConfig, PidController
 from lbw.geometry import world_to_local
 from lbw.sim.expert import expert_decisions, planned_distances
 from lbw.sim.planner import ROUTE_SPACING
-from lbw.sim.world import DT, World
+from lbw.sim.world import World
+from lbw.sim.world_types import DT
 
 Control = np.ndarray | None  # (3,) steer, throttle, brake; None = the expert drives
 

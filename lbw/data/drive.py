@@ -23,7 +23,8 @@ from lbw.perception.ego import EgoPerception, perceive
 from lbw.perception.lidar import LidarConfig
 from lbw.perception.tracker import Tracker, TrackerConfig
 from lbw.sim.maneuvers import adaptation_split
-from lbw.sim.world import DT, Traffic, World, WorldConfig
+from lbw.sim.world import World
+from lbw.sim.world_types import DT, Traffic, WorldConfig
 
 RESPAWN_JUMP = 3.0  # [m] a vehicle moving this far in one step was respawned
 

@@ -37,7 +37,7 @@ from lbw.perception.ego import EgoPerception
 from lbw.perception.lidar import HitKind
 from lbw.sim.town import Town
 from lbw.sim.vehicles import VehicleParams
-from lbw.sim.world import DT
+from lbw.sim.world_types import DT
 
 
 @dataclass(frozen=True)

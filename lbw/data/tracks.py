@@ -15,7 +15,7 @@ import numpy as np
 
 from lbw.data.drive import DriveLog
 from lbw.perception.lidar import HitKind
-from lbw.sim.world import DT
+from lbw.sim.world_types import DT
 
 
 @dataclass(frozen=True)

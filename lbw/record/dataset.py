@@ -28,7 +28,7 @@ from lbw.record import streams as s
 from lbw.record.blueprint import drive_blueprint
 from lbw.sim.town import load_town
 from lbw.sim.vehicles import VehicleParams
-from lbw.sim.world import DT
+from lbw.sim.world_types import DT
 
 Progress = Callable[[float, str], None]
 VISIBLE_OUTLINE = "world/visibility"  # the ego's LiDAR visibility polygon [m], world frame

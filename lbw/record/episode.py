@@ -19,7 +19,8 @@ import numpy as np
 from lbw.bev.render import BevConfig
 from lbw.record import streams as s
 from lbw.record.blueprint import episode_blueprint
-from lbw.sim.world import DT, World
+from lbw.sim.world import World
+from lbw.sim.world_types import DT
 
 
 class EpisodeRecorder:

@@ -21,7 +21,8 @@ from lbw.geometry import world_to_local
 from lbw.sim.planner import ROUTE_SPACING, NoRouteError, Route, RouteAnchor, plan_route
 from lbw.sim.routes_table import CAPACITY
 from lbw.sim.town import Town, load_town
-from lbw.sim.world import COLLISIONS, DT, Event, EventType, Traffic, World, WorldConfig
+from lbw.sim.world import World
+from lbw.sim.world_types import COLLISIONS, DT, Event, EventType, Traffic, WorldConfig
 
 ROUTE_POINTS = 5  # route rows in the observation
 ROUTE_STEP = 2.0  # [m] between observed route points

@@ -2,113 +2,35 @@
 
 Vehicle 0 is the ego when the world has one (``ego_route`` given); it is driven by the caller's
 controls or, without them, by the expert. Every other vehicle is background traffic driven by the
-expert on random routes that grow as it drives. Collision detection uses a pymunk space of sensor
-shapes (vehicles, pedestrians, buildings, light poles) with the default bounding-box tree, which is
-exact for queries on kinematic shapes (``use_spatial_hash`` missed them).
+expert on random routes that grow as it drives. Collisions come from a pymunk space of sensor
+shapes (:mod:`lbw.sim.collision_space`); the step, traffic conditions, events and config are in
+:mod:`lbw.sim.world_types`.
 """
 
 from __future__ import annotations
 
-import enum
-from collections import Counter
-from dataclasses import dataclass, field
-
 import numpy as np
 import pymunk
-import pymunk.batch as pmb
-import shapely
 
 from lbw.geometry import box_corners, segments_intersect, wrap_angle
 from lbw.sim._expert_kernel import LIGHT as REASON_LIGHT
 from lbw.sim._expert_kernel import light_demand, queue_heads
-from lbw.sim.expert import ExpertConfig, ExpertInputs, expert_controls
-from lbw.sim.lights import LightConfig, LightState, TrafficLights
-from lbw.sim.pedestrians import PedestrianConfig, Pedestrians
+from lbw.sim.collision_space import CollisionSpace
+from lbw.sim.expert import ExpertInputs, expert_controls
+from lbw.sim.lights import LightState, TrafficLights
+from lbw.sim.pedestrians import Pedestrians
 from lbw.sim.planner import NoRouteError, Route, RouteAnchor, build_route, plan_lanes
 from lbw.sim.routes_table import CAPACITY, RouteTable
 from lbw.sim.town import LaneKind, Town, load_town
-from lbw.sim.vehicles import VehicleParams, step_bicycle
+from lbw.sim.vehicles import step_bicycle
+from lbw.sim.world_types import COLLISIONS, DT, Event, EventType, Traffic, WorldConfig, traffic_counts
 
-DT = 0.1  # [s] world step
+# COLLISIONS, DT, Event, EventType, Traffic and WorldConfig moved to lbw.sim.world_types; they are
+# still exported here for the modules that import them from lbw.sim.world and are not to be edited
+# now (lbw/cli.py and lbw/pipeline.py, being split; lbw/bench/ and lbw/train/bc.py, under mutation
+# testing)
+__all__ = ["COLLISIONS", "DT", "Event", "EventType", "Traffic", "World", "WorldConfig"]
 
-
-class Traffic(enum.StrEnum):
-    EMPTY = "empty"
-    REGULAR = "regular"
-    DENSE = "dense"
-
-
-# (vehicles, pedestrians) besides the ego, as NoCrash (PROTOCOL.md)
-TRAFFIC_COUNTS: dict[str, dict[Traffic, tuple[int, int]]] = {
-    "Town01": {Traffic.EMPTY: (0, 0), Traffic.REGULAR: (20, 50), Traffic.DENSE: (100, 250)},
-    "Town02": {Traffic.EMPTY: (0, 0), Traffic.REGULAR: (15, 50), Traffic.DENSE: (70, 150)},
-    "Town03": {Traffic.EMPTY: (0, 0), Traffic.REGULAR: (30, 80), Traffic.DENSE: (120, 250)},
-}
-
-
-def traffic_counts(town: Town, traffic: Traffic | str) -> tuple[int, int]:
-    """Background (vehicles, pedestrians) for a town and traffic condition; towns without an entry
-    get Town01's counts scaled by their total road-lane length."""
-    traffic = Traffic(traffic)
-    if town.name in TRAFFIC_COUNTS:
-        return TRAFFIC_COUNTS[town.name][traffic]
-    vehicles, pedestrians = TRAFFIC_COUNTS["Town01"][traffic]
-
-    def lane_length(t: Town) -> float:
-        return sum(lane.length for lane in t.road_lanes())
-
-    scale = lane_length(town) / lane_length(load_town("Town01"))
-    return int(round(vehicles * scale)), int(round(pedestrians * scale))
-
-
-def convex_pieces(polygon: np.ndarray) -> list[np.ndarray]:
-    """The polygon itself when convex, else its constrained Delaunay triangles."""
-    poly = shapely.Polygon(polygon)
-    if poly.convex_hull.area - poly.area < 1e-6 * max(poly.area, 1.0):
-        return [polygon]
-    tris = shapely.constrained_delaunay_triangles(poly)
-    return [np.asarray(t.exterior.coords)[:-1] for t in tris.geoms if t.area > 1e-9]
-
-
-class EventType(enum.StrEnum):
-    COLLISION_VEHICLE = "collision_vehicle"
-    COLLISION_PEDESTRIAN = "collision_pedestrian"
-    COLLISION_STATIC = "collision_static"
-    OFF_ROAD = "off_road"
-    OPPOSITE_LANE = "opposite_lane"
-    RED_LIGHT = "red_light"
-    GOAL_REACHED = "goal_reached"
-
-
-COLLISIONS = frozenset(
-    {EventType.COLLISION_VEHICLE, EventType.COLLISION_PEDESTRIAN, EventType.COLLISION_STATIC}
-)
-
-
-@dataclass(frozen=True)
-class Event:
-    type: EventType
-    agent: int  # vehicle index
-    counterpart: int = -1  # other vehicle / pedestrian index / building index, -1 if none
-    step: int = 0
-
-
-@dataclass(frozen=True)
-class WorldConfig:
-    town: str = "Town01"
-    traffic: Traffic = Traffic.REGULAR
-    seed: int = 0
-    num_vehicles: int | None = None  # override the traffic table
-    num_pedestrians: int | None = None
-    vehicle: VehicleParams = field(default_factory=VehicleParams)
-    expert: ExpertConfig = field(default_factory=ExpertConfig)
-    lights: LightConfig = field(default_factory=LightConfig)
-    pedestrians: PedestrianConfig = field(default_factory=PedestrianConfig)
-    stuck_after: float = 30.0  # [s] stopped this long, not queued for a red: a background vehicle respawns
-    goal_radius: float = 5.0  # [m]
-
-
-CT_VEHICLE, CT_PEDESTRIAN, CT_STATIC = 1, 2, 3
 SPAWN_SPACING = 12.0  # [m] between spawned vehicles
 EXTEND_BELOW = 120  # [route points] background routes grow when less is left
 
@@ -162,14 +84,15 @@ class World:
             if zones
             else np.zeros(0, np.int64)
         )
-        self._build_space(vp)
+        self.collisions = CollisionSpace(self.town, n, self.peds.count, vp, config.pedestrians.radius)
+        self.space = self.collisions.space  # what the ego's LiDAR casts its rays in
+        self.collisions.sync(self.pose, self.peds.xy)
         # one stop line per approach, shared by its movement signals
         self._stop_line_groups = self.town.approach_signals()
         self._stop_lines = np.array(
             [self.town.light_groups[m[0]].stop_line for m in self._stop_line_groups]
         ).reshape(-1, 2, 2)
         self.events: list[Event] = []
-        self._pending: list[Event] = []
         self.ego_prev_front = self._front(0) if self.has_ego else None
 
     # -- set-up ----------------------------------------------------------------------------------
@@ -239,102 +162,6 @@ class World:
                 return route
         raise NoRouteError(f"no random route from lane {start.lane}")
 
-    def _build_space(self, vp: VehicleParams) -> None:
-        space = pymunk.Space()  # default bounding-box tree (exact for kinematic shapes)
-        self.space = space
-        self._touching: Counter[tuple[int, int, int, int]] = Counter()  # touching shape pairs per contact
-        self._bodies: list[pymunk.Body] = []
-        self._shape_owner: dict[pymunk.Shape, tuple[int, int]] = {}
-        for i in range(self.n):
-            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            shape: pymunk.Shape = pymunk.Poly.create_box(body, (vp.length, vp.width))
-            shape.sensor = True
-            shape.collision_type = CT_VEHICLE
-            # a group of its own: a sensor on vehicle i queries with group i + 1 to skip its own box
-            shape.filter = pymunk.ShapeFilter(group=i + 1, categories=0b001, mask=0b111)
-            space.add(body, shape)
-            self._bodies.append(body)
-            self._shape_owner[shape] = (CT_VEHICLE, i)
-        for i in range(self.peds.count):
-            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            shape = pymunk.Circle(body, self.config.pedestrians.radius)
-            shape.sensor = True
-            shape.collision_type = CT_PEDESTRIAN
-            shape.filter = pymunk.ShapeFilter(categories=0b010, mask=0b001)  # pedestrians hit vehicles only
-            space.add(body, shape)
-            self._bodies.append(body)
-            self._shape_owner[shape] = (CT_PEDESTRIAN, i)
-        for k, poly in enumerate(self.town.buildings):
-            for piece in convex_pieces(poly):  # pymunk.Poly would take a concave outline's hull
-                shape = pymunk.Poly(space.static_body, [tuple(p) for p in piece])
-                shape.sensor = True
-                shape.collision_type = CT_STATIC
-                shape.filter = pymunk.ShapeFilter(categories=0b100, mask=0b001)
-                space.add(shape)
-                self._shape_owner[shape] = (CT_STATIC, k)
-        for g in self.town.light_groups:
-            shape = pymunk.Circle(space.static_body, 0.3, tuple(g.position))
-            shape.sensor = True
-            shape.collision_type = CT_STATIC
-            shape.filter = pymunk.ShapeFilter(categories=0b100, mask=0b001)
-            space.add(shape)
-            self._shape_owner[shape] = (CT_STATIC, len(self.town.buildings) + g.id)
-        space.on_collision(CT_VEHICLE, None, begin=self._on_contact, separate=self._on_separate)
-        # body order as the batch API iterates it
-        buf = pmb.Buffer()
-        pmb.get_space_bodies(space, pmb.BodyFields.BODY_ID, buf)
-        ids = np.frombuffer(buf.int_buf(), dtype=np.int64)
-        by_id = {b.id: k for k, b in enumerate(self._bodies)}
-        # the static body is iterated too: it reads the all-zero last row of the sync buffer
-        self._batch_order = np.array([by_id.get(int(x), -1) for x in ids], dtype=np.int64)
-        fields = pmb.get_body_layout(pmb.BodyFields.POSITION | pmb.BodyFields.ANGLE).fields
-        pos_at, ang_at = fields[pmb.BodyFields.POSITION][0], fields[pmb.BodyFields.ANGLE][0]
-        self._batch_columns = np.empty(3, np.int64)
-        self._batch_columns[[pos_at, pos_at + 1, ang_at]] = [0, 1, 2]  # record column -> x, y, yaw
-        self._sync_space()
-
-    def _contact_pair(self, arbiter: pymunk.Arbiter) -> tuple[int, int, int, int]:
-        """(vehicle, its index, other's type, other's index) of a touching pair of shapes."""
-        a, b = arbiter.shapes
-        ta, ia = self._shape_owner[a]
-        tb, ib = self._shape_owner[b]
-        if ta != CT_VEHICLE:
-            (ta, ia), (tb, ib) = (tb, ib), (ta, ia)
-        return ta, ia, tb, ib
-
-    def _on_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        """A collision event per contact: when a vehicle starts touching something it touched
-        with none of its shapes (a building is several convex pieces) the step before."""
-        pair = self._contact_pair(arbiter)
-        self._touching[pair] += 1
-        if self._touching[pair] > 1:
-            return
-        _, ia, tb, ib = pair
-        kind = {
-            CT_VEHICLE: EventType.COLLISION_VEHICLE,
-            CT_PEDESTRIAN: EventType.COLLISION_PEDESTRIAN,
-            CT_STATIC: EventType.COLLISION_STATIC,
-        }[tb]
-        self._pending.append(Event(kind, ia, ib, self.step_count))
-        if tb == CT_VEHICLE:
-            self._pending.append(Event(kind, ib, ia, self.step_count))
-
-    def _on_separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        pair = self._contact_pair(arbiter)
-        self._touching[pair] -= 1
-        if self._touching[pair] <= 0:
-            del self._touching[pair]
-
-    def _sync_space(self) -> None:
-        np_ = self.peds.count
-        data = np.zeros((self.n + np_ + 1, 3))
-        data[: self.n] = self.pose
-        if np_:
-            data[self.n : self.n + np_, :2] = self.peds.xy
-        buf = pmb.Buffer()
-        buf.set_float_buf(np.ascontiguousarray(data[self._batch_order][:, self._batch_columns]).reshape(-1))
-        pmb.set_space_bodies(self.space, pmb.BodyFields.POSITION | pmb.BodyFields.ANGLE, buf)
-
     # -- stepping --------------------------------------------------------------------------------
     def _front(self, i: int) -> np.ndarray:
         yaw = self.pose[i, 2]
@@ -386,10 +213,8 @@ class World:
         )
         self.peds.step(DT, self.light_states, self.vehicle_points())
         self.routes.update_progress(self.pose[:, :2])
-        self._sync_space()
-        self._pending = []
-        self.space.step(DT)
-        events = sorted(set(self._pending), key=lambda e: (e.agent, e.type, e.counterpart))
+        self.collisions.sync(self.pose, self.peds.xy)
+        events = self.collisions.step(DT, self.step_count)
         if self.has_ego:
             events.extend(self._ego_events())
         self._maintain_background()
@@ -505,8 +330,7 @@ class World:
     def identify(self, shape: pymunk.Shape) -> tuple[str, int]:
         """What a pymunk shape of this world is: ``("vehicle", i)``, ``("pedestrian", i)`` or
         ``("static", k)`` (buildings first, then light poles)."""
-        kind, index = self._shape_owner[shape]
-        return {CT_VEHICLE: "vehicle", CT_PEDESTRIAN: "pedestrian", CT_STATIC: "static"}[kind], index
+        return self.collisions.identify(shape)
 
     def route_commands(self) -> np.ndarray:
         """``(N,)`` int8: each vehicle's route command at its position (DESIGN.md commands)."""

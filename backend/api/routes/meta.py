@@ -9,7 +9,7 @@ from fastapi import APIRouter
 
 from lbw.bench.suites import SUITES
 from lbw.pipeline import PRESETS, TOWN02_SUITES, TOWN03_SUITES, AblationSpec
-from lbw.sim.world import Traffic
+from lbw.sim.world_types import Traffic
 from lbw.tables import PAPER_TABLE1, PAPER_TABLE2, SUITE_NAMES, SUITE_ORDER, VARIANT_NAMES
 from lbw.train.bc import Variant
 
