@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError,
 from lbw.artifacts import config_dict
 from lbw.bench.suites import SUITES
 from lbw.sim.town_spec import TownFileError, town_path
-from lbw.sim.world import Traffic
+from lbw.sim.world_types import Traffic
 from lbw.train.bc import TrainConfig, Variant
 
 DATA_SEED = 0  # one dataset per budget; the training seed varies, the data does not (PROTOCOL.md)

@@ -36,7 +36,8 @@ def sim_bench(
     as_json: JsonOpt = False,
 ) -> None:
     """World steps per second with every background vehicle's expert running (one process)."""
-    from lbw.sim.world import DT, Traffic, World, WorldConfig
+    from lbw.sim.world import World
+    from lbw.sim.world_types import DT, Traffic, WorldConfig
 
     traffic_v = choice(Traffic, traffic, "traffic")
     try:
@@ -244,7 +245,8 @@ def figure(
         err.print(f"wrote {save_png(img, out)}")
         return
     from lbw.figures import ROUTE_COLORS, draw_agents, draw_lights, draw_route, draw_town, save_png
-    from lbw.sim.world import DT, Traffic, World, WorldConfig
+    from lbw.sim.world import World
+    from lbw.sim.world_types import DT, Traffic, WorldConfig
 
     traffic_kind = choice(Traffic, traffic, "traffic")
     try:

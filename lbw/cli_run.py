@@ -32,7 +32,7 @@ def collect_cmd(
     from lbw.data.collect import CollectConfig, collect
     from lbw.data.drive import DriveConfig
     from lbw.sim.town import load_town
-    from lbw.sim.world import Traffic
+    from lbw.sim.world_types import Traffic
 
     if not minutes > 0:
         fail(f"--minutes must be > 0, got {minutes}")
@@ -59,7 +59,7 @@ def _record_drive(dataset: Path, ego_model: Path | None, bar: Progress) -> dict:
     from lbw.model.checkpoint import CheckpointError
     from lbw.record.dataset import record_drive
     from lbw.record.verify import read_recording
-    from lbw.sim.world import DT
+    from lbw.sim.world_types import DT
 
     task = bar.add_task("recording", total=1000)
     start = time.perf_counter()

@@ -39,7 +39,7 @@ from lbw.bench.runner import BenchConfig, bench
 from lbw.bench.runner import is_done as bench_done
 from lbw.data.collect import CollectConfig, collect, dataset_path
 from lbw.data.drive import DriveConfig
-from lbw.sim.world import Traffic
+from lbw.sim.world_types import Traffic
 from lbw.tables import markdown, tables
 from lbw.train.bc import VALIDATION, TrainConfig, Variant, model_dir, model_key_for, stored_model
 

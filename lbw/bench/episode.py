@@ -24,7 +24,8 @@ from lbw.bench.suites import EpisodeSpec, get_suite, load_routes, route_for
 from lbw.control.policy import ExpertPolicy, Policy
 from lbw.geometry import world_to_local, wrap_angle
 from lbw.sim.town import Movement, load_town
-from lbw.sim.world import COLLISIONS, DT, Event, EventType, World, WorldConfig
+from lbw.sim.world import World
+from lbw.sim.world_types import COLLISIONS, DT, Event, EventType, WorldConfig
 
 
 class Outcome(enum.StrEnum):

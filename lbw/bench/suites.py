@@ -22,7 +22,7 @@ import numpy as np
 from lbw.sim.planner import Route, anchor_at, plan_route
 from lbw.sim.town import Town
 from lbw.sim.town_spec import TOWNS_DIR
-from lbw.sim.world import Traffic
+from lbw.sim.world_types import Traffic
 from lbw.versioned_json import read_versioned
 
 ROUTES_FORMAT = "lbw-routes"

@@ -23,13 +23,9 @@ from lbw.sim.planner import NoRouteError, Route, RouteAnchor, build_route, plan_
 from lbw.sim.routes_table import CAPACITY, RouteTable
 from lbw.sim.town import LaneKind, Town, load_town
 from lbw.sim.vehicles import step_bicycle
-from lbw.sim.world_types import COLLISIONS, DT, Event, EventType, Traffic, WorldConfig, traffic_counts
+from lbw.sim.world_types import DT, Event, EventType, WorldConfig, traffic_counts
 
-# COLLISIONS, DT, Event, EventType, Traffic and WorldConfig moved to lbw.sim.world_types; they are
-# still exported here for the modules that import them from lbw.sim.world and are not to be edited
-# now (lbw/cli.py and lbw/pipeline.py, being split; lbw/bench/ and lbw/train/bc.py, under mutation
-# testing)
-__all__ = ["COLLISIONS", "DT", "Event", "EventType", "Traffic", "World", "WorldConfig"]
+__all__ = ["World"]
 
 SPAWN_SPACING = 12.0  # [m] between spawned vehicles
 EXTEND_BELOW = 120  # [route points] background routes grow when less is left

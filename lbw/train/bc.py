@@ -42,7 +42,7 @@ from lbw.data.torch_dataset import AugmentConfig, BevDataset, Source
 from lbw.model.checkpoint import MODEL_FILE, load_checkpoint, save_checkpoint
 from lbw.model.waypoint_net import Fusion, ModelConfig, WaypointNet, parameter_count, select_command
 from lbw.perception.ego import EgoPerception
-from lbw.sim.world import Traffic
+from lbw.sim.world_types import Traffic
 from lbw.train.refurbish import refurbish
 
 Progress = Callable[[float, str], None]
