@@ -113,10 +113,7 @@ def main() -> None:
             "timeout_route_completion": round(float(np.mean(c["timeout_completion"])), 3)
             if c["timeout_completion"]
             else None,
-            **{
-                f"{side}_turn_deviation_m": turn_summary(dev)
-                for side, dev in c["turns"].items()
-            },
+            **{f"{side}_turn_deviation_m": turn_summary(dev) for side, dev in c["turns"].items()},
         }
     for suite, rows in out.items():
         print(f"\n{suite}", file=sys.stderr)

@@ -17,6 +17,8 @@ from lbw.geometry import box_corners, local_to_pixel, local_to_world, world_to_l
 from lbw.sim.town import load_town
 
 PANEL = 384  # [px]
+
+
 def bev_image(planes: np.ndarray, scale: int) -> np.ndarray:
     """Colour composite (BGR, for OpenCV) of BEV planes ``(8, H, W)`` in the palette the
     recordings use (``lbw.bev.palette``); cells the ego did not perceive are dimmed."""
