@@ -30,6 +30,7 @@ from lbw.data.store import StoredDataset
 from lbw.data.torch_dataset import AugmentConfig, Source
 from lbw.model.checkpoint import load_checkpoint, save_checkpoint
 from lbw.model.waypoint_net import ModelConfig, WaypointNet, parameter_count
+from lbw.perception.ego import EgoPerception
 from lbw.train import bc
 from lbw.train.bc import (
     TrainConfig,
@@ -784,7 +785,7 @@ def test_train_stores_a_model_and_its_meta_and_then_reuses_it(fake_data, monkeyp
     assert json.loads((folder / "meta.json").read_text()) == meta
     checkpoint = load_checkpoint(folder)
     assert checkpoint.config == expected_model and checkpoint.bev == bev
-    assert checkpoint.extra == {"key": key, "variant": "lbw"}
+    assert checkpoint.extra == {"key": key, "variant": "lbw", "perception": EgoPerception().to_dict()}
     again = train(cfg, data, val=val)
     assert again.reused and again.meta == meta and len(fake_data) == 2  # nothing was built again
     assert devices == [CPU] * 7  # 2 x 2 batches to train on; a validation batch after each epoch and the last
@@ -902,4 +903,13 @@ def test_a_model_is_written_whole(tmp_path) -> None:
         path / "meta.json"
     ).read_text() == '{\n  "key": "k",\n  "config": {\n    "variant": "ego"\n  },\n  "x": [\n    1\n  ]\n}\n'
     checkpoint = load_checkpoint(path)
-    assert checkpoint.extra == {"key": "k", "variant": "ego"} and checkpoint.bev == BevConfig(**BEV)
+    assert checkpoint.extra == {"key": "k", "variant": "ego", "perception": EgoPerception().to_dict()}
+    assert checkpoint.bev == BevConfig(**BEV)
+
+
+def test_a_model_records_how_its_training_data_was_perceived() -> None:
+    drive = {"lidar": {"rays": 90, "max_range": 30.0}, "detection": {"dropout": 0.5}, "town": "Town01"}
+    got = EgoPerception.from_dict(bc.perception_of({"dataset": {"config": {"drive": drive}}}))
+    assert (got.lidar.rays, got.lidar.max_range, got.detection.dropout) == (90, 30.0, 0.5)
+    assert got.detection.position_noise == EgoPerception().detection.position_noise  # the rest: defaults
+    assert bc.perception_of({"config": {}}) == EgoPerception().to_dict()  # a record without a drive

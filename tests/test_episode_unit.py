@@ -29,7 +29,7 @@ from lbw.bench.episode import (
 )
 from lbw.bench.suites import EpisodeSpec, RouteSpec, Suite
 from lbw.sim.planner import Route
-from lbw.sim.world import DT, Event, EventType, Traffic, WorldConfig
+from lbw.sim.world_types import DT, Event, EventType, Traffic, WorldConfig
 
 BRAKE = np.array([0.0, 0.0, 1.0])
 VEHICLE, PEDESTRIAN, STATIC = (

@@ -424,8 +424,8 @@ def _batch_loss(
 def perception_of(meta: dict[str, Any]) -> dict[str, Any]:
     """How the ego perceived in the training data (its drive's LiDAR and detection configs, as
     :class:`lbw.perception.ego.EgoPerception`): the learned agent perceives the same way."""
-    drive = meta["dataset"]["config"]["drive"]
-    return EgoPerception.from_dict({"lidar": drive["lidar"], "detection": drive["detection"]}).to_dict()
+    drive = meta.get("dataset", {}).get("config", {}).get("drive", {})  # what it lacks: the defaults
+    return EgoPerception.from_dict({k: drive[k] for k in ("lidar", "detection") if k in drive}).to_dict()
 
 
 def _write_model(path: Path, model: WaypointNet, bev: BevConfig, meta: dict[str, Any]) -> None:
