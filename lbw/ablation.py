@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError,
 
 from lbw.artifacts import config_dict
 from lbw.bench.suites import SUITES
+from lbw.control.pid import ControllerConfig
 from lbw.sim.town_spec import TownFileError, town_path
 from lbw.sim.world_types import Traffic
 from lbw.train.bc import TrainConfig, Variant
@@ -29,6 +30,7 @@ __all__ = [
     "AblationSpec",
     "NoiseStudy",
     "apply_train_overrides",
+    "controller_config",
     "preset",
 ]
 
@@ -39,6 +41,15 @@ TRAIN_OVERRIDES = frozenset(f.name for f in fields(TrainConfig)) - {
 """The TrainConfig fields an ablation may set for all its models (``AblationSpec.train``)."""
 
 
+def _problems(exc: ValidationError) -> str:
+    return "; ".join(
+        ": ".join(
+            [*([".".join(map(str, e["loc"]))] if e["loc"] else []), e["msg"].removeprefix("Value error, ")]
+        )
+        for e in exc.errors()
+    )
+
+
 def apply_train_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainConfig:
     """``cfg`` with the fields of ``overrides`` (JSON values: enums by value, ``augment`` as an
     object), validated as TrainConfig validates itself; a ``ValueError`` names the problem."""
@@ -47,17 +58,20 @@ def apply_train_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainC
     try:
         checked = TypeAdapter(TrainConfig).validate_python({**config_dict(cfg), **overrides})
     except ValidationError as exc:
-        problems = "; ".join(
-            ": ".join(
-                [
-                    *([".".join(map(str, e["loc"]))] if e["loc"] else []),
-                    e["msg"].removeprefix("Value error, "),
-                ]
-            )
-            for e in exc.errors()
-        )
-        raise ValueError(problems) from None
+        raise ValueError(_problems(exc)) from None
     return replace(cfg, **{name: getattr(checked, name) for name in overrides})  # the rest exactly as given
+
+
+def controller_config(overrides: dict[str, Any]) -> ControllerConfig:
+    """The waypoint controller with the fields of ``overrides`` (JSON values), validated as the
+    dataclass validates itself; a ``ValueError`` names the problem."""
+    try:
+        checked = TypeAdapter(ControllerConfig).validate_python(
+            {**config_dict(ControllerConfig()), **overrides}
+        )
+    except ValidationError as exc:
+        raise ValueError(_problems(exc)) from None
+    return replace(ControllerConfig(), **{name: getattr(checked, name) for name in overrides})
 
 
 class NoiseStudy(BaseModel):
@@ -115,6 +129,21 @@ class AblationSpec(BaseModel):
         + ", ".join(sorted(TRAIN_OVERRIDES))
         + " (the grid sets variant, seed, refurbish, wp_noise, sample_budget and init)",
     )
+
+    controller: dict[str, Any] = Field(
+        default_factory=dict,
+        description="ControllerConfig fields of the learned agents' and the oracle's waypoint controller "
+        "(lbw.control.pid; e.g. lookahead gains, brake_gain)",
+    )
+
+    @field_validator("controller")
+    @classmethod
+    def _controller_fields(cls, v: dict[str, Any]) -> dict[str, Any]:
+        unknown = sorted(set(v) - {f.name for f in fields(ControllerConfig)})
+        if unknown:
+            raise ValueError(f"unknown controller field(s) {', '.join(unknown)}")
+        controller_config(v)  # refused here, not in the bench job
+        return v
 
     @field_validator("train")
     @classmethod

@@ -32,6 +32,7 @@ from lbw.ablation import (
     AblationSpec,
     NoiseStudy,
     apply_train_overrides,
+    controller_config,
     preset,
 )
 from lbw.artifacts import config_hash
@@ -57,6 +58,7 @@ __all__ = [  # the spec's names too (lbw.ablation), as the CLI and the service u
     "PRESETS",
     "apply_train_overrides",
     "bench_rows",
+    "controller_config",
     "Step",
     "StepKind",
     "expand",
@@ -118,7 +120,10 @@ def _train_key(p: dict[str, Any]) -> str:
 
 def bench_config(p: dict[str, Any]) -> BenchConfig:
     model = p["model"] if p["model"] in REFERENCES else str(model_dir(_train_key(p["model"])))
-    return BenchConfig(model=model, suite=p["suite"], seed=int(p["seed"]), episodes=p.get("episodes"))
+    controller = controller_config(p["controller"]) if p.get("controller") else None
+    return BenchConfig(
+        model=model, suite=p["suite"], seed=int(p["seed"]), episodes=p.get("episodes"), controller=controller
+    )
 
 
 # -- expansion -------------------------------------------------------------------------------------
@@ -216,14 +221,18 @@ def _add_bench(
 
 
 def _bench_params(spec: AblationSpec, model: dict[str, Any] | str, suite: str) -> dict[str, Any]:
-    """A bench step's params: the model's train params (or "expert") on ``suite``."""
-    return {
+    """A bench step's params: the model's train params (or "expert") on ``suite``, and the
+    controller's settings when the spec changes them (the expert drives without it)."""
+    params = {
         "model": model,
         "suite": suite,
         "seed": spec.bench_seed,
         "episodes": spec.episodes,
         "record": spec.record_episodes,
     }
+    if spec.controller and model != EXPERT:  # only then: the keys of other plans stay what they were
+        params["controller"] = dict(spec.controller)
+    return params
 
 
 def _grid(spec: AblationSpec) -> list[tuple[Variant, float, int, float | None, float]]:

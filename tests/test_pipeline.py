@@ -10,10 +10,12 @@ from tiny_spec import TINY as TINY_SPEC
 from typer.testing import CliRunner
 
 from lbw.cli import app
+from lbw.control.pid import ControllerConfig
 from lbw.pipeline import (
     PRESETS,
     AblationSpec,
     StepKind,
+    bench_config,
     bench_rows,
     expand,
     is_done,
@@ -37,6 +39,8 @@ def test_specs_are_validated_naming_the_field() -> None:
         ({**TINY, "train": {"keep_stopped": 5}}, "keep_stopped must be in (0, 1]"),
         ({**TINY, "train": {"watched_loss": "mine"}}, "watched_loss: Input should be"),
         ({**TINY, "data_seed": -1}, "data_seed"),
+        ({**TINY, "controller": {"gain": 2}}, "unknown controller field(s) gain"),
+        ({**TINY, "controller": {"lateral": "teleport"}}, "lateral: Input should be"),
     ]:
         with pytest.raises(pydantic.ValidationError) as exc:
             AblationSpec.model_validate(bad)
@@ -83,6 +87,24 @@ def test_training_options_and_the_data_seed_reach_every_step_they_concern() -> N
         fixed = a.label == "collect validation" or a.tags.get("variant") in ("expert", "oracle")
         assert (a.key == b.key) == fixed, a.label
     assert all("train" not in s.params for s in before if s.kind == StepKind.TRAIN)  # keys as before
+
+
+def test_a_controller_setting_reaches_the_model_and_oracle_benches_only() -> None:
+    plain = AblationSpec.model_validate(TINY)
+    tuned = AblationSpec.model_validate(
+        {**TINY, "controller": {"lookahead_min": 4.0, "lateral": "tangent-arc"}}
+    )
+    for b, a in zip(expand(plain), expand(tuned), strict=True):
+        if a.kind != StepKind.BENCH:
+            assert a.key == b.key, a.label
+            continue
+        cfg = bench_config(a.params)
+        if a.tags["variant"] == "expert":  # the expert drives without the waypoint controller
+            assert (a.key, cfg.controller) == (b.key, None)
+        else:
+            assert a.key != b.key and bench_config(b.params).controller is None, a.label
+            assert (cfg.controller.lookahead_min, str(cfg.controller.lateral)) == (4.0, "tangent-arc")
+            assert cfg.controller.speed_gain == ControllerConfig().speed_gain  # the rest as it was
 
 
 def test_town03_suites_bench_fine_tuned_models() -> None:

@@ -155,12 +155,12 @@ def world(tmp_path, monkeypatch) -> Bench:
             made.append(("expert",))
 
     class Oracle:
-        def __init__(self) -> None:
-            made.append(("oracle",))
+        def __init__(self, controller=None) -> None:
+            made.append(("oracle",) + ((controller,) if controller else ()))
 
     class Agent:
-        def __init__(self, file) -> None:
-            made.append(("agent", file))
+        def __init__(self, file, controller=None) -> None:
+            made.append(("agent", file) + ((controller,) if controller else ()))
 
     monkeypatch.setattr(policy, "ExpertPolicy", Expert)
     monkeypatch.setattr(policy, "OraclePolicy", Oracle)
@@ -247,6 +247,14 @@ def test_the_bench_key_of_a_model_names_its_content_and_the_controller(tmp_path,
     )
     assert BenchConfig("oracle", "nc-regular").key() == config_hash(
         _identity("oracle", controller=controller), salt="bench-v2"
+    )
+    tuned = ControllerConfig(lookahead_min=4.0)  # a bench with another controller is another bench
+    assert BenchConfig("oracle", "nc-regular", controller=tuned).key() == config_hash(
+        _identity("oracle", controller=config_dict(tuned)), salt="bench-v2"
+    )
+    assert (
+        BenchConfig("oracle", "nc-regular", controller=ControllerConfig()).key()
+        == BenchConfig("oracle", "nc-regular").key()
     )
     monkeypatch.setattr(runner, "BENCH_VERSION", 3)
     assert BenchConfig("expert", "nc-regular").key() == config_hash(_identity("expert"), salt="bench-v3")
@@ -565,6 +573,10 @@ def test_the_policy_of_each_kind_of_model(world, tmp_path) -> None:
     (tmp_path / "model.pt").write_bytes(b"x")
     assert isinstance(runner._policy(BenchConfig(str(tmp_path), "nc-empty")), world.Agent)
     assert world.policies == [("expert",), ("oracle",), ("agent", tmp_path / "model.pt")]
+    tuned = ControllerConfig(lookahead_min=4.0)
+    runner._policy(BenchConfig("oracle", "nc-empty", controller=tuned))
+    runner._policy(BenchConfig(str(tmp_path), "nc-empty", controller=tuned))
+    assert world.policies[3:] == [("oracle", tuned), ("agent", tmp_path / "model.pt", tuned)]
 
 
 def test_a_worker_plays_its_share_with_one_thread(world, tmp_path) -> None:

@@ -21,14 +21,15 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lbw.artifacts import code_version, config_dict, config_hash, runs_dir
+from lbw.artifacts import OMIT_DEFAULT, code_version, config_dict, config_hash, runs_dir
 from lbw.bench.episode import EpisodeResult, Outcome
 from lbw.bench.suites import EpisodeSpec, get_suite, suite_episodes
 from lbw.bench.summary import summarize
+from lbw.control.pid import ControllerConfig
 from lbw.model.checkpoint import MODEL_FILE
 
 Progress = Callable[[float, str], None]
@@ -54,6 +55,8 @@ class BenchConfig:
     seed: int = 0  # the agent's own randomness (its perception noise)
     episodes: int | None = None  # the first N episodes of the suite
     max_seconds: float | None = None  # cut every episode short (smoke tests); None: the suite's time-out
+    # the waypoint controller of a learned agent and of the oracle; None: ControllerConfig()
+    controller: ControllerConfig | None = field(default=None, metadata=OMIT_DEFAULT)
 
     @property
     def town_name(self) -> str:
@@ -80,8 +83,6 @@ class BenchConfig:
         """The folder's name. The model is named by its file's content, so a moved or copied model
         keeps its results; ``episodes`` is left out, so the first N episodes and the whole suite
         share their episodes."""
-        from lbw.control.pid import ControllerConfig
-
         file = self.model_file()
         model_id = self.model if file is None else hashlib.sha256(file.read_bytes()).hexdigest()[:16]
         identity: dict[str, Any] = {
@@ -92,7 +93,7 @@ class BenchConfig:
             "max_seconds": None if self.max_seconds is None else float(self.max_seconds),
         }
         if self.model != EXPERT:  # the waypoint controller decides what a model's waypoints do
-            identity["controller"] = config_dict(ControllerConfig())
+            identity["controller"] = config_dict(self.controller or ControllerConfig())
         return config_hash(identity, salt=f"bench-v{BENCH_VERSION}")
 
 
@@ -242,10 +243,10 @@ def _policy(config: BenchConfig):
     if config.model == EXPERT:
         return ExpertPolicy()
     if config.model == ORACLE:
-        return OraclePolicy()
+        return OraclePolicy(config.controller)
     file = config.model_file()
     assert file is not None
-    return LearnedAgent(file)
+    return LearnedAgent(file, controller=config.controller)
 
 
 def bench(
