@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Plant the bugs of issue 16 one at a time in a copy of this checkout and run the tests that
 # must catch each (docs/testing.md). Prints KILLED (a test failed: good) or SURVIVED per bug.
-#   bash scripts/plant_bugs.sh            # all of them, ~20 min on 2 cores
+#   bash scripts/plant_bugs.sh            # all of them: ~1 min when each is caught (-x), longer when not
 #   bash scripts/plant_bugs.sh summary    # only the bugs whose line mentions "summary"
 set -u
 root=$(cd "$(dirname "$0")/.." && pwd)
