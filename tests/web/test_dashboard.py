@@ -41,7 +41,7 @@ CHROMIUM_FLAGS = [
     "--enable-unsafe-swiftshader",
     "--use-angle=swiftshader",
 ]
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 SHOTS = os.environ.get("LBW_DASHBOARD_SHOTS")
 VARIANTS = ("ego", "lbw", "lbw-early", "lbw-late")
 TABLE1_SUITES = ("nc-regular", "nc-dense", "ob")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 from shapely.geometry import LineString, Polygon
-from test_world import RAY, _brute_force, _ray_world, _world
+from worlds import RAY, _brute_force, _ray_world, _world
 
 from lbw.perception.lidar import HitKind, LidarConfig, scan
 from lbw.sim.world import World

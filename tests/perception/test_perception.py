@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from test_lidar import hidden_pair_world
-from test_world import _ray_world
+from worlds import _ray_world
 
 from lbw.bev.render import VISIBILITY, BevRenderer, Scene
 from lbw.geometry import local_to_pixel, world_to_local

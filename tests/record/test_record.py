@@ -250,7 +250,7 @@ def test_web_viewer_shows_bev_waypoints_and_visibility(episode, tmp_path) -> Non
     import cv2
 
     png = tmp_path / "viewer.png"
-    script = Path(__file__).resolve().parent.parent / "scripts" / "screenshot_viewer.py"
+    script = Path(__file__).resolve().parents[2] / "scripts" / "screenshot_viewer.py"
     cmd = [sys.executable, str(script), str(episode[0]), "--out", str(png), "--port", str(free_port())]
     done = subprocess.run(
         cmd + ["--wait", "30", "--seek", "0.5"], capture_output=True, text=True, timeout=400
