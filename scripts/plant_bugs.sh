@@ -35,12 +35,12 @@ PY
   mv "$file.orig" "$file"
 }
 
-plant lbw/bench/episode.py "if hit and self.suite.end_on_collision:" "if hit and not self.suite.end_on_collision:" tests/test_episode.py
-plant lbw/bench/episode.py "self.timeout = suite.timeout(self.route.length) if" "self.timeout = 10 * suite.timeout(self.route.length) if" tests/test_episode.py
-plant lbw/bench/summary.py '"timeout_rate": rate(Outcome.TIMEOUT),' '"timeout_rate": rate(Outcome.COLLISION),' tests/test_summary.py
-plant lbw/bench/runner.py '"model": model_id,' '"model": "any",' tests/test_bench.py
+plant lbw/bench/episode.py "if hit and self.suite.end_on_collision:" "if hit and not self.suite.end_on_collision:" tests/bench/test_episode.py
+plant lbw/bench/episode.py "self.timeout = suite.timeout(self.route.length) if" "self.timeout = 10 * suite.timeout(self.route.length) if" tests/bench/test_episode.py
+plant lbw/bench/summary.py '"timeout_rate": rate(Outcome.TIMEOUT),' '"timeout_rate": rate(Outcome.COLLISION),' tests/bench/test_summary.py
+plant lbw/bench/runner.py '"model": model_id,' '"model": "any",' tests/bench/test_bench.py
 plant lbw/bench/runner.py '"model": model_id,' '"model": "any",' tests/test_pipeline.py -k tiny
-plant lbw/data/samples.py "    steps = np.arange(1, cfg.waypoints + 1) * cfg.waypoint_step" "    steps = np.arange(1, cfg.waypoints + 1) * 3" tests/test_data.py
-plant lbw/train/bc.py "    dataset.relabel(rows, labels)" "    pass  # dataset.relabel(rows, labels)" tests/test_train.py
-plant lbw/bench/episode.py "goal_radius=suite.success_radius" "goal_radius=5.0" tests/test_episode.py
+plant lbw/data/samples.py "    steps = np.arange(1, cfg.waypoints + 1) * cfg.waypoint_step" "    steps = np.arange(1, cfg.waypoints + 1) * 3" tests/data/test_data.py
+plant lbw/train/bc.py "    dataset.relabel(rows, labels)" "    pass  # dataset.relabel(rows, labels)" tests/train/test_train.py
+plant lbw/bench/episode.py "goal_radius=suite.success_radius" "goal_radius=5.0" tests/bench/test_episode.py
 exit $survived
