@@ -1,5 +1,5 @@
 """Synthetic rows at the scale of a long project, for load measurements: the dashboard's scale
-test (``tests/test_dashboard.py``) and ``benchmarks/service_load.py``. Nothing in the service
+test (``tests/web/test_dashboard_scale.py``) and ``benchmarks/service_load.py``. Nothing in the service
 calls this; the rows are labelled ``scale-*`` so they are never mistaken for real runs."""
 
 from __future__ import annotations
