@@ -65,6 +65,9 @@ def apply_train_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainC
 def controller_config(overrides: dict[str, Any]) -> ControllerConfig:
     """The waypoint controller with the fields of ``overrides`` (JSON values), validated as the
     dataclass validates itself; a ``ValueError`` names the problem."""
+    unknown = sorted(set(overrides) - {f.name for f in fields(ControllerConfig)})
+    if unknown:
+        raise ValueError(f"unknown controller field(s) {', '.join(unknown)}")
     try:
         checked = TypeAdapter(ControllerConfig).validate_python(
             {**config_dict(ControllerConfig()), **overrides}
@@ -139,9 +142,6 @@ class AblationSpec(BaseModel):
     @field_validator("controller")
     @classmethod
     def _controller_fields(cls, v: dict[str, Any]) -> dict[str, Any]:
-        unknown = sorted(set(v) - {f.name for f in fields(ControllerConfig)})
-        if unknown:
-            raise ValueError(f"unknown controller field(s) {', '.join(unknown)}")
         controller_config(v)  # refused here, not in the bench job
         return v
 

@@ -3,6 +3,7 @@ ablation runs them (``lbw.cli`` registers them)."""
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Annotated
@@ -199,6 +200,14 @@ def bench_cmd(
     record: Annotated[
         bool, typer.Option("--record", help="Write one Rerun .rrd per episode (reruns them; lbw view FILE)")
     ] = False,
+    controller: Annotated[
+        str | None,
+        typer.Option(
+            help="Waypoint-controller settings of a model or the oracle as JSON, e.g. "
+            "'{\"lookahead_min\": 3.0}' (fields of lbw.control.pid.ControllerConfig; as an ablation's "
+            "spec.controller)"
+        ),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Drive a suite's episodes with a trained model (or the expert, or the oracle: the waypoints
@@ -211,7 +220,22 @@ def bench_cmd(
     for name, value in (("--batch", batch), ("--workers", workers)):
         if value < 1:
             fail(f"{name} must be >= 1")
-    config = BenchConfig(model=model, suite=suite, town=town_name, seed=seed, episodes=len(specs))
+    tuned = None
+    if controller is not None:
+        from lbw.ablation import controller_config
+
+        try:
+            settings = json.loads(controller)
+            if not isinstance(settings, dict):
+                raise ValueError("expected a JSON object of ControllerConfig fields")
+            if model == "expert":
+                raise ValueError("the expert drives without the waypoint controller")
+            tuned = controller_config(settings)
+        except ValueError as exc:  # json.JSONDecodeError is one
+            fail(f"--controller: {exc}")
+    config = BenchConfig(
+        model=model, suite=suite, town=town_name, seed=seed, episodes=len(specs), controller=tuned
+    )
     try:
         config.model_file()  # a missing model is refused before a progress bar is drawn
     except BenchError as exc:

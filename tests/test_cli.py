@@ -61,6 +61,19 @@ def test_bench_json_contract() -> None:
     assert out["episodes"] == 1 and out["success_rate"] == 1.0
 
 
+def test_bench_takes_the_controller_an_ablation_would_give() -> None:
+    from lbw.ablation import AblationSpec
+    from lbw.pipeline import StepKind, bench_config, expand
+
+    settings = {"lookahead_min": 4.0, "lateral": "tangent-arc"}
+    args = ["bench", "--model", "oracle", "--suite", "nc-empty", "--episodes", "1", "--json"]
+    result = runner.invoke(app, [*args, "--controller", json.dumps(settings)])
+    assert result.exit_code == 0, result.output
+    spec = AblationSpec(variants=["ego"], budgets=[1], suites=["nc-empty"], episodes=1, controller=settings)
+    oracle = next(s for s in expand(spec) if s.kind == StepKind.BENCH and s.tags["variant"] == "oracle")
+    assert Path(_last_json(result.stdout)["path"]).name == bench_config(oracle.params).key()
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -73,6 +86,16 @@ def test_bench_json_contract() -> None:
         (["bench", "--model", "expert", "--suite", "nc-foggy"], "unknown suite 'nc-foggy'"),
         (["bench", "--model", "/no/such/model", "--suite", "nc-empty"], "no model checkpoint"),
         (["bench", "--model", "expert", "--suite", "nc-empty", "--batch", "0"], "--batch must be >= 1"),
+        (
+            ["bench", "--model", "oracle", "--suite", "nc-empty", "--controller", "{lookahead"],
+            "--controller: ",
+        ),
+        (
+            ["bench", "--model", "oracle", "--suite", "nc-empty", "--controller", '{"gain": 1}'],
+            "field(s) gain",
+        ),
+        (["bench", "--model", "oracle", "--suite", "nc-empty", "--controller", "[1]"], "a JSON object"),
+        (["bench", "--model", "expert", "--suite", "nc-empty", "--controller", "{}"], "without the waypoint"),
     ],
 )
 def test_bad_input_is_named(args: list[str], message: str) -> None:
