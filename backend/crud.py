@@ -20,6 +20,7 @@ from sqlmodel import Session, col, func, or_, select
 
 from backend import queue
 from backend.db import get_row
+from backend.errors import InvalidRequest
 from backend.models import (
     TERMINAL,
     Ablation,
@@ -120,10 +121,18 @@ def submit_ablation(
     preset: str | None = None,
     name: str = "",
     max_attempts: int = 3,
+    max_steps: int | None = None,
 ) -> Ablation:
     """Record an ablation and its steps as jobs with dependencies. A step that already succeeded
-    in an earlier job is recorded as succeeded (cached) and not rerun."""
-    steps = pipeline.expand(spec)
+    in an earlier job is recorded as succeeded (cached) and not rerun. A spec that cannot be
+    expanded, or expands into more than ``max_steps`` steps, is refused (``InvalidRequest``)
+    before anything is written."""
+    try:
+        steps = pipeline.expand(spec)
+    except ValueError as exc:  # a combination the fields allow one by one but a step refuses
+        raise InvalidRequest("spec", str(exc)) from None
+    if max_steps is not None and len(steps) > max_steps:
+        raise InvalidRequest("spec", f"it expands into {len(steps)} steps; one ablation may have {max_steps}")
     dumped = spec.model_dump(mode="json")
     label = name or (f"preset {preset}" if preset else f"ablation of {len(steps)} steps")
     parent = queue.enqueue(

@@ -5,9 +5,8 @@ the data seed), its validation, and the presets. :mod:`lbw.pipeline` expands a s
 
 from __future__ import annotations
 
-import math
 from dataclasses import fields, replace
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator
 
@@ -19,6 +18,17 @@ from lbw.sim.world_types import Traffic
 from lbw.train.bc import TrainConfig, Variant
 
 DATA_SEED = 0  # one dataset per budget; the training seed varies, the data does not (PROTOCOL.md)
+# the ranges every numeric field of a spec must lie in (the schema shows them; a spec outside is
+# refused at submission, never in a job)
+SEED_MAX = 2**31 - 1
+MIN_MINUTES, MAX_MINUTES = 0.05, 1440.0  # a collection: 3 simulated seconds .. a day
+MAX_EPISODES = 10_000
+MAX_SAMPLES = 100_000_000
+MAX_WP_NOISE = 10.0  # [m]
+Seed = Annotated[int, Field(ge=0, le=SEED_MAX)]
+Minutes = Annotated[float, Field(ge=MIN_MINUTES, le=MAX_MINUTES, allow_inf_nan=False)]
+Noise = Annotated[float, Field(ge=0.0, le=MAX_WP_NOISE, allow_inf_nan=False)]
+Beta = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 TOWN02_SUITES = ("nc-regular", "nc-dense", "ob")
 TOWN03_SUITES = ("t3-nc-regular", "t3-nc-dense", "t3-ob")
 __all__ = [
@@ -84,9 +94,16 @@ class NoiseStudy(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     variant: Variant = Variant.LBW_LATE
-    budget: float = Field(default=60.0, gt=0, description="minutes")
-    wp_noise: float = Field(default=1.0, ge=0, description="[m]")
-    refurbish: float = Field(default=0.5, ge=0, le=1, description="beta")
+    budget: Minutes = Field(default=60.0, description="minutes")
+    wp_noise: Noise = Field(default=1.0, description="[m]")
+    refurbish: Beta = Field(default=0.5, description="beta")
+
+    @field_validator("variant")
+    @classmethod
+    def _refurbishable(cls, v: Variant) -> Variant:
+        if v == Variant.EGO:
+            raise ValueError("the noise study refurbishes LbW labels; the ego variant has none")
+        return v
 
 
 class AblationSpec(BaseModel):
@@ -95,14 +112,24 @@ class AblationSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    variants: list[Variant] = Field(min_length=1)
-    budgets: list[float] = Field(min_length=1, description="minutes of ego driving in the training town")
-    seeds: list[int] = Field(default=[0], min_length=1, description="training seeds")
-    suites: list[str] = Field(default=list(TOWN02_SUITES), min_length=1)
-    episodes: int | None = Field(default=None, ge=1, description="first N episodes of each suite")
-    refurbish: list[float | None] = Field(default=[None], min_length=1, description="betas; null = off")
-    wp_noise: list[float] = Field(default=[0.0], min_length=1, description="[m] noise on LbW labels")
-    sample_budget: int | None = Field(default=None, ge=1, description="training samples per model")
+    variants: list[Variant] = Field(min_length=1, max_length=len(Variant))
+    budgets: list[Minutes] = Field(
+        min_length=1, max_length=12, description="minutes of ego driving in the training town"
+    )
+    seeds: list[Seed] = Field(default=[0], min_length=1, max_length=32, description="training seeds")
+    suites: list[str] = Field(default=list(TOWN02_SUITES), min_length=1, max_length=len(SUITES))
+    episodes: int | None = Field(
+        default=None, ge=1, le=MAX_EPISODES, description="first N episodes of each suite"
+    )
+    refurbish: list[Beta | None] = Field(
+        default=[None], min_length=1, max_length=11, description="betas; null = off"
+    )
+    wp_noise: list[Noise] = Field(
+        default=[0.0], min_length=1, max_length=11, description="[m] noise on LbW labels"
+    )
+    sample_budget: int | None = Field(
+        default=None, ge=1, le=MAX_SAMPLES, description="training samples per model"
+    )
     town: str = "Town01"
     traffic: Traffic = Traffic.DENSE
     validate_models: bool = Field(
@@ -114,16 +141,17 @@ class AblationSpec(BaseModel):
         description="also bench the oracle (true-route waypoints through the controller): "
         "what the controller alone costs",
     )
-    bench_seed: int = 0
+    bench_seed: Seed = Field(default=0, description="seed of the agents' perception noise in the benchmarks")
     record_episodes: int = Field(
-        default=2, ge=0, description="Rerun recordings of each bench's first N episodes"
+        default=2, ge=0, le=MAX_EPISODES, description="Rerun recordings of each bench's first N episodes"
     )
-    adaptation_minutes: float = Field(default=10.0, gt=0, description="Town03 data for the t3 suites")
-    adaptation_samples: int = Field(default=50_000, ge=1, description="fine-tuning samples per model")
+    adaptation_minutes: Minutes = Field(default=10.0, description="Town03 data for the t3 suites")
+    adaptation_samples: int = Field(
+        default=50_000, ge=1, le=MAX_SAMPLES, description="fine-tuning samples per model"
+    )
     noise_study: NoiseStudy | None = None
-    data_seed: int = Field(
+    data_seed: Seed = Field(
         default=DATA_SEED,
-        ge=0,
         description="seed of every collection (traffic, spawns); the training seeds vary, the data does not",
     )
     train: dict[str, Any] = Field(
@@ -157,13 +185,6 @@ class AblationSpec(BaseModel):
         apply_train_overrides(TrainConfig(), v)  # refused here, not in the training job
         return v
 
-    @field_validator("budgets")
-    @classmethod
-    def _positive_budgets(cls, v: list[float]) -> list[float]:
-        if any(not math.isfinite(b) or b <= 0 for b in v):
-            raise ValueError("every budget must be a positive number of minutes")
-        return v
-
     @field_validator("suites")
     @classmethod
     def _known_suites(cls, v: list[str]) -> list[str]:
@@ -179,20 +200,6 @@ class AblationSpec(BaseModel):
             town_path(v)  # a shipped town's name or a town file: refused here, not at the collect step
         except TownFileError as exc:
             raise ValueError(str(exc)) from None
-        return v
-
-    @field_validator("refurbish")
-    @classmethod
-    def _betas(cls, v: list[float | None]) -> list[float | None]:
-        if any(b is not None and not 0.0 <= b <= 1.0 for b in v):
-            raise ValueError("every refurbish beta must be in [0, 1] (or null for none)")
-        return v
-
-    @field_validator("wp_noise")
-    @classmethod
-    def _noise(cls, v: list[float]) -> list[float]:
-        if any(not math.isfinite(s) or s < 0 for s in v):
-            raise ValueError("every wp_noise must be >= 0 m")
         return v
 
 

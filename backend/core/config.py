@@ -42,6 +42,9 @@ class Settings(BaseSettings):
     seconds, and writing a line per request cost a quarter of the API's CPU under load."""
     job_threads: int = Field(1, ge=1)
     """Torch threads of each job process (the workers already use every core)."""
+    max_ablation_steps: int = Field(5_000, ge=1)
+    """The most steps one submitted ablation may expand into (the paper preset has 233): a larger
+    one is refused with a 422 that says its count."""
 
     @field_validator("ray_address", mode="before")
     @classmethod

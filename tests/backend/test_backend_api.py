@@ -3,6 +3,7 @@ episodes, artifacts, the token."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -341,3 +342,64 @@ def test_the_cli_and_the_service_make_the_same_training_step(client, runs) -> No
     out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=300)
     model = _json.loads(out.stdout.strip().splitlines()[-1])["model"]
     assert Path(model).parent.name == train.key
+
+
+@pytest.mark.parametrize(
+    "spec, field",
+    [
+        ({**TINY, "noise_study": {"variant": "ego"}}, "spec.noise_study.variant"),  # was a 500
+        ({**TINY, "seeds": [-1]}, "spec.seeds.0"),
+        ({**TINY, "seeds": [2**63]}, "spec.seeds.0"),
+        ({**TINY, "seeds": list(range(1000))}, "spec.seeds"),  # one request, thousands of jobs
+        ({**TINY, "budgets": [1e12]}, "spec.budgets.0"),  # a 12.8 PiB collection
+        ({**TINY, "budgets": [1e-300]}, "spec.budgets.0"),
+        ({**TINY, "noise_study": {"budget": float("inf")}}, "spec.noise_study.budget"),
+        ({**TINY, "noise_study": {"wp_noise": float("inf")}}, "spec.noise_study.wp_noise"),
+        ({**TINY, "adaptation_minutes": float("inf")}, "spec.adaptation_minutes"),
+        ({**TINY, "wp_noise": [float("nan")]}, "spec.wp_noise.0"),
+        ({**TINY, "episodes": -1}, "spec.episodes"),
+        ({**TINY, "episodes": 10**30}, "spec.episodes"),
+        ({**TINY, "sample_budget": 10**30}, "spec.sample_budget"),
+        ({**TINY, "record_episodes": -1}, "spec.record_episodes"),
+        ({**TINY, "bench_seed": -1}, "spec.bench_seed"),
+        ({**TINY, "bench_seed": 10**30}, "spec.bench_seed"),
+        ({**TINY, "data_seed": 2**40}, "spec.data_seed"),
+    ],
+)
+def test_every_number_of_a_spec_is_bounded_at_the_door(client, engine, spec, field) -> None:
+    before = _job_count(engine)
+    body = json.dumps({"spec": spec})  # Python's JSON writes inf and nan as Infinity and NaN
+    r = client.post("/api/ablations", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    assert r.json()["message"].startswith(field), r.json()["message"]
+    assert _job_count(engine) == before
+
+
+def test_the_schema_shows_the_bounds(client) -> None:
+    spec = client.get("/openapi.json").json()["components"]["schemas"]["AblationSpec"]["properties"]
+    assert spec["episodes"]["anyOf"][0]["maximum"] == 10_000
+    assert spec["seeds"]["items"]["maximum"] == 2**31 - 1 and spec["seeds"]["maxItems"] == 32
+
+
+def test_over_the_api_a_town_is_an_installed_towns_name(client, engine, tmp_path) -> None:
+    secret = tmp_path / "secret.json"
+    secret.write_text('{"password": "hunter2"}')
+    before = _job_count(engine)
+    for town in (str(secret), "../../etc/passwd", str(Path("lbw/sim/towns/Town01.json").resolve())):
+        r = client.post("/api/ablations", json={"spec": {**TINY, "town": town}})
+        assert r.status_code == 422 and "spec" in r.json()["message"], town
+        assert "hunter2" not in r.text
+    assert (
+        "installed town" in client.post("/api/ablations", json={"spec": {**TINY, "town": str(secret)}}).text
+    )
+    assert _job_count(engine) == before
+    assert client.post("/api/ablations", json={"spec": {**TINY, "town": "Town01"}}).status_code == 202
+
+
+def test_an_ablation_may_not_expand_into_more_steps_than_the_cap(engine, runs) -> None:
+    with _client(engine, runs, max_ablation_steps=5) as c:
+        before = _job_count(engine)
+        r = c.post("/api/ablations", json={"spec": {**TINY, "seeds": [0, 1, 2]}})
+        assert r.status_code == 422
+        assert "expands into" in r.json()["message"] and "may have 5" in r.json()["message"]
+        assert _job_count(engine) == before

@@ -25,7 +25,12 @@ def create_ablation(body: AblationCreate, session: WriteSessionDep, settings: Se
     """Queue an ablation: its steps become jobs (steps that already succeeded are not rerun); the
     ablation's own job finishes when they do, with the paper's tables as its result."""
     ablation = crud.submit_ablation(
-        session, body.resolved(), preset=body.preset, name=body.name, max_attempts=settings.max_attempts
+        session,
+        body.resolved(),
+        preset=body.preset,
+        name=body.name,
+        max_attempts=settings.max_attempts,
+        max_steps=settings.max_ablation_steps,
     )
     public = _public(session, ablation)
     session.commit()
