@@ -25,6 +25,7 @@ from starlette.concurrency import run_in_threadpool
 
 import lbw
 from backend.api.main import api_router
+from backend.body_limit import BodyLimit
 from backend.core.config import Settings, get_settings
 from backend.db import init_db, make_engine
 from backend.errors import Conflict, ExecutorError, InvalidRequest, NotFound
@@ -82,6 +83,7 @@ def create_app(
     )
     app.include_router(api_router, prefix="/api")
     _add_error_handlers(app)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     if engine is None:  # tests that pass an in-memory engine read uncached
         app.add_middleware(ReadCache, database=sqlite_file(settings.database_url))
     if (WEB_DIR / "index.html").is_file():

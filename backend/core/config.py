@@ -42,6 +42,9 @@ class Settings(BaseSettings):
     seconds, and writing a line per request cost a quarter of the API's CPU under load."""
     job_threads: int = Field(1, ge=1)
     """Torch threads of each job process (the workers already use every core)."""
+    max_body_bytes: int = Field(1_000_000, ge=1)
+    """The largest request body accepted [bytes]; a larger one gets a 413 at once (a spec of the
+    paper preset is about 1 kB)."""
     max_ablation_steps: int = Field(5_000, ge=1)
     """The most steps one submitted ablation may expand into (the paper preset has 233): a larger
     one is refused with a 422 that says its count."""

@@ -403,3 +403,19 @@ def test_an_ablation_may_not_expand_into_more_steps_than_the_cap(engine, runs) -
         assert r.status_code == 422
         assert "expands into" in r.json()["message"] and "may have 5" in r.json()["message"]
         assert _job_count(engine) == before
+
+
+def test_a_body_over_the_cap_is_refused_at_once(client, engine) -> None:
+    import time
+
+    before = _job_count(engine)
+    huge = b'{"spec": {"seeds": [' + b"0, " * 3_500_000 + b"0]}}"  # 10 MB
+    start = time.perf_counter()
+    r = client.post("/api/ablations", content=huge, headers={"content-type": "application/json"})
+    assert r.status_code == 413 and "LBW_MAX_BODY_BYTES" in r.json()["detail"]
+    assert time.perf_counter() - start < 1.0
+    chunks = (b"0, " * 100_000 for _ in range(35))  # no content-length: counted as it arrives
+    r = client.post("/api/ablations", content=chunks, headers={"content-type": "application/json"})
+    assert r.status_code == 413
+    assert _job_count(engine) == before
+    assert client.post("/api/ablations", json={"spec": TINY}).status_code == 202  # under the cap
