@@ -43,9 +43,15 @@ RESTART_MAX_S = 60.0
 
 
 def append_log(path: Path, line: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} [worker] {line}\n")
+    """Add a line to a job's log. A log that cannot be written (a full disk, a folder without
+    write permission) is reported in the service's own log and never stops the worker: the
+    worker's job is the queue, and a job's log is its commentary."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a") as f:
+            f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} [worker] {line}\n")
+    except OSError as exc:
+        log.warning("cannot write the job log %s (%s): %s", path, exc, line)
 
 
 class Worker:

@@ -176,3 +176,18 @@ def test_request_cancel_by_status(engine) -> None:
     assert got.finished_at is None and got.error is None
     with write_session(engine) as s, pytest.raises(Conflict, match=f"^job {queued} is already cancelled$"):
         queue.request_cancel(s, queued)
+
+
+def test_a_job_log_that_cannot_be_written_never_stops_the_worker(tmp_path, caplog) -> None:
+    import logging
+
+    from backend.worker import append_log
+
+    blocked = tmp_path / "logs"
+    blocked.write_text("a file where the folder should be")  # mkdir and open both fail
+    with caplog.at_level(logging.WARNING, logger="backend.worker"):
+        append_log(blocked / "7.log", "claimed by w")
+    assert "cannot write the job log" in caplog.text and "claimed by w" in caplog.text
+    good = tmp_path / "ok" / "7.log"
+    append_log(good, "claimed by w")
+    assert good.read_text().endswith("[worker] claimed by w\n")
