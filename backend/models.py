@@ -17,7 +17,7 @@ from sqlalchemy import Enum as SAEnum
 from sqlmodel import Field, SQLModel
 
 from lbw.pipeline import PRESETS, AblationSpec, preset
-from lbw.sim.town_spec import TOWNS_DIR
+from lbw.sim.town_spec import available_towns
 
 
 def utcnow() -> datetime:
@@ -354,9 +354,7 @@ class AblationCreate(BaseModel):
     def _installed_town(cls, v: AblationSpec | None) -> AblationSpec | None:
         """Over REST a town is the name of an installed town: a path would let a request read
         (and, through a job's error, show) any file of the server."""
-        installed = sorted(
-            p.name.removesuffix(".json") for p in TOWNS_DIR.glob("Town*.json") if ".routes" not in p.name
-        )
+        installed = available_towns()
         if v is not None and v.town not in installed:
             raise ValueError(f"town: over the API a town is an installed town's name: {', '.join(installed)}")
         return v
