@@ -6,7 +6,7 @@ the data seed), its validation, and the presets. :mod:`lbw.pipeline` expands a s
 from __future__ import annotations
 
 from dataclasses import fields, replace
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator
 
@@ -60,31 +60,33 @@ def _problems(exc: ValidationError) -> str:
     )
 
 
-def apply_train_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainConfig:
-    """``cfg`` with the fields of ``overrides`` (JSON values: enums by value, ``augment`` as an
-    object), validated as TrainConfig validates itself; a ``ValueError`` names the problem."""
+C = TypeVar("C")
+
+
+def with_overrides(base: C, overrides: dict[str, Any], what: str) -> C:
+    """The dataclass ``base`` with the fields of ``overrides`` (JSON values: enums by value, nested
+    configs as objects), validated as the dataclass validates itself; the other fields stay
+    exactly as they are. A ``ValueError`` names the problem (``what``: "controller", ...)."""
     if not overrides:
-        return cfg
+        return base
+    unknown = sorted(set(overrides) - {f.name for f in fields(base)})  # type: ignore[arg-type]
+    if unknown:
+        raise ValueError(f"unknown {what} field(s) {', '.join(unknown)}")
     try:
-        checked = TypeAdapter(TrainConfig).validate_python({**config_dict(cfg), **overrides})
+        checked = TypeAdapter(type(base)).validate_python({**config_dict(base), **overrides})
     except ValidationError as exc:
         raise ValueError(_problems(exc)) from None
-    return replace(cfg, **{name: getattr(checked, name) for name in overrides})  # the rest exactly as given
+    return replace(base, **{name: getattr(checked, name) for name in overrides})  # type: ignore[type-var]
+
+
+def apply_train_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainConfig:
+    """``cfg`` with the training options of ``overrides`` (:func:`with_overrides`)."""
+    return with_overrides(cfg, overrides, "training")
 
 
 def controller_config(overrides: dict[str, Any]) -> ControllerConfig:
-    """The waypoint controller with the fields of ``overrides`` (JSON values), validated as the
-    dataclass validates itself; a ``ValueError`` names the problem."""
-    unknown = sorted(set(overrides) - {f.name for f in fields(ControllerConfig)})
-    if unknown:
-        raise ValueError(f"unknown controller field(s) {', '.join(unknown)}")
-    try:
-        checked = TypeAdapter(ControllerConfig).validate_python(
-            {**config_dict(ControllerConfig()), **overrides}
-        )
-    except ValidationError as exc:
-        raise ValueError(_problems(exc)) from None
-    return replace(ControllerConfig(), **{name: getattr(checked, name) for name in overrides})
+    """The waypoint controller with the settings of ``overrides`` (:func:`with_overrides`)."""
+    return with_overrides(ControllerConfig(), overrides, "controller")
 
 
 class NoiseStudy(BaseModel):
