@@ -14,8 +14,17 @@ from lbw.data.drive import DriveLog, DriveTruth
 from lbw.data.samples import EGO, LBW, PerceivedScenes, bev_iou, estimation_metrics
 from lbw.perception.ego import EgoPerception
 
-
 # -- estimates against the truth -------------------------------------------------------------------
+ESTIMATION_METRICS = {
+    "command_accuracy",
+    "speed_mae",
+    "waypoint_ade",
+    "waypoint_fde",
+    "pose_error",
+    "heading_error_deg",
+}
+
+
 def test_estimation_metrics_compare_valid_watched_samples_with_the_truth() -> None:
     true_wp = np.tile(np.array([[2.0, 0.0], [4.0, 0.5], [6.0, 1.5]], np.float32), (5, 1, 1))
     off = np.zeros((5, 3, 2), np.float32)
@@ -37,14 +46,7 @@ def test_estimation_metrics_compare_valid_watched_samples_with_the_truth() -> No
         true_pose=np.array([[0.0, 0.0, -3.1], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0, 0, 0], [0, 0, 0]]),
     )
     m = estimation_metrics(s)
-    assert set(m) == {
-        "command_accuracy",
-        "speed_mae",
-        "waypoint_ade",
-        "waypoint_fde",
-        "pose_error",
-        "heading_error_deg",
-    }
+    assert set(m) == ESTIMATION_METRICS
     assert m["command_accuracy"] == pytest.approx(2 / 3)
     assert m["speed_mae"] == pytest.approx((0.5 + 1.0 + 0.0) / 3)
     assert m["waypoint_ade"] == pytest.approx((5 + 1 + 0 + 0 + 3 + 4 + 1 + 2 + 8) / 9)
@@ -63,14 +65,7 @@ def test_estimation_metrics_without_valid_watched_samples_are_nan() -> None:
         speed=np.array([1.0, 2.0], np.float32),
     )
     m = estimation_metrics(s)
-    assert set(m) == {
-        "command_accuracy",
-        "speed_mae",
-        "waypoint_ade",
-        "waypoint_fde",
-        "pose_error",
-        "heading_error_deg",
-    }
+    assert set(m) == ESTIMATION_METRICS
     assert all(math.isnan(v) for v in m.values())
 
 
