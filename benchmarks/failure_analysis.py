@@ -29,7 +29,7 @@ from collections import Counter, defaultdict
 import numpy as np
 
 from lbw.bench.runner import is_done, stored_episodes
-from lbw.pipeline import StepKind, bench_config, expand, preset
+from lbw.pipeline import StepKind, expand, preset
 from lbw.tables import table3_row
 
 
@@ -77,7 +77,7 @@ def main() -> None:
     for step in expand(preset(args.preset)):
         if step.kind != StepKind.BENCH:
             continue
-        cfg = bench_config(step.params)
+        cfg = step.config.bench_config()
         if not is_done(cfg):
             print(f"  not finished: {step.label}", file=sys.stderr)
             continue

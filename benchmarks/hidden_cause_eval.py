@@ -59,7 +59,7 @@ def main() -> None:
     cfg = ControllerConfig()
     rows: dict[str, list[dict]] = defaultdict(list)
     for step in expand(preset(args.preset)):
-        if step.kind != StepKind.TRAIN or step.params.get("init"):
+        if step.kind != StepKind.TRAIN or step.config.init is not None:
             continue
         path = model_dir(step.key) / "model.pt"
         if not path.is_file():
@@ -75,15 +75,15 @@ def main() -> None:
         for name, mask in subsets.items():
             m = mask[view.rows]
             out[name] = {"n": int(m.sum()), "l1": float(err[m].mean()), "stands": float(stands[m].mean())}
-        p = step.params
+        t = step.config
         tags = {
-            "variant": p["variant"],
-            "budget": p["data"]["minutes"],
-            "refurbish": p["refurbish"],
-            "wp_noise": p["wp_noise"],
+            "variant": str(t.variant),
+            "budget": t.data.minutes,
+            "refurbish": t.refurbish,
+            "wp_noise": t.wp_noise,
         }
-        row = table3_row(tags) if p["refurbish"] is not None or p["wp_noise"] else p["variant"]
-        rows[row].append({"seed": p["seed"], **out})
+        row = table3_row(tags) if t.refurbish is not None or t.wp_noise else str(t.variant)
+        rows[row].append({"seed": t.seed, **out})
         print(f"  {step.label}: {json.dumps(out)}", file=sys.stderr)
     summary = {
         row: {

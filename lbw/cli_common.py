@@ -73,12 +73,25 @@ def suite_specs(suite: str, town: str | None, episodes: int | None) -> tuple[str
     return town_name, specs
 
 
-def dataset_arg(value: str):
-    """A dataset folder, or the key of one under runs/datasets/."""
+def dataset_step(value: str):
+    """The dataset a ``--data`` or ``--val`` value names (a folder, or the key of one under
+    runs/datasets/): its collect step when it lies where that step stores it, else the folder
+    itself. A ``DatasetError`` says why a folder is not a dataset."""
     from lbw.artifacts import runs_dir
-    from lbw.data.store import read_dataset
+    from lbw.data.store import read_meta
+    from lbw.steps import CollectStep, DatasetFolder
 
     path = Path(value)
     if not path.exists() and (runs_dir() / "datasets" / value).exists():
         path = runs_dir() / "datasets" / value
-    return read_dataset(path)
+    meta = read_meta(path)
+    drive = meta.get("config", {}).get("drive", {})
+    try:
+        step = CollectStep(
+            drive["town"], drive["minutes"], drive["seed"], drive["traffic"], drive.get("held_out", False)
+        )
+    except (KeyError, TypeError, ValueError):
+        return DatasetFolder(str(path))
+    if step.key() == meta.get("key") and step.path().resolve() == path.resolve():
+        return step
+    return DatasetFolder(str(path))

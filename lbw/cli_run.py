@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 from rich.progress import Progress
 
-from lbw.cli_common import JsonOpt, choice, dataset_arg, emit, fail, progress_bar, suite_specs
+from lbw.cli_common import JsonOpt, choice, dataset_step, emit, fail, progress_bar, suite_specs
 from lbw.sim.town_spec import TownFileError
 
 
@@ -30,10 +30,9 @@ def collect_cmd(
 ) -> None:
     """Drive the expert ego for M simulated minutes and store its ego and LbW samples in
     `runs/datasets/<config hash>/` (reused when it exists)."""
-    from lbw.data.collect import CollectConfig, collect
-    from lbw.data.drive import DriveConfig
     from lbw.sim.town import load_town
     from lbw.sim.world_types import Traffic
+    from lbw.steps import CollectStep
 
     if not minutes > 0:
         fail(f"--minutes must be > 0, got {minutes}")
@@ -42,15 +41,12 @@ def collect_cmd(
         load_town(town)
     except TownFileError as exc:
         fail(str(exc))
-    cfg = CollectConfig(drive=DriveConfig(town=town, minutes=minutes, seed=seed, traffic=traffic_kind))
+    step = CollectStep(town=town, minutes=minutes, seed=seed, traffic=traffic_kind)
     with progress_bar() as bar:
         task = bar.add_task(f"collect {town} {minutes:g} min {traffic}", total=1000)
-        result = collect(
-            cfg, on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m)
-        )
-        summary = result.summary()
+        summary = step.run(lambda f, m: bar.update(task, completed=int(1000 * f), description=m))
         if record:
-            summary |= _record_drive(result.path, record_ego_model, bar)
+            summary |= _record_drive(step.path(), record_ego_model, bar)
     emit(summary, as_json)
 
 
@@ -121,66 +117,56 @@ def train_cmd(
     """Train a waypoint policy on a collection; the model lands in `runs/models/<hash>/` (reused
     when it exists). val_l1 is measured on the ego samples of a held-out Town01 collection (5
     minutes, dense traffic, data seed 100: the training town, never the test towns)."""
-    from lbw.data.collect import collect
     from lbw.data.store import DatasetError
-    from lbw.train.bc import VALIDATION, TrainConfig, Variant, WatchedLoss, train
+    from lbw.steps import VALIDATION_STEP, TrainStep
+    from lbw.train.bc import TrainConfig, Variant, WatchedLoss
 
     kind = choice(Variant, variant, "variant")
-    loss_kind = choice(WatchedLoss, watched_loss, "--watched-loss")
+    choice(WatchedLoss, watched_loss, "--watched-loss")
     if device not in ("auto", "cpu") and not device.startswith("cuda"):
         fail(f"unknown --device {device!r}; choose auto, cpu or cuda")
     if samples is not None and samples < 1:
         fail("--samples must be >= 1")
+    if val == "town02":
+        fail(
+            "the validation drive is a held-out Town01 collection now "
+            "(no choice may read the test town): use --val standard"
+        )
+    given = {
+        "epochs": epochs,
+        "watched_loss": watched_loss,
+        "speed_input": speed_input,
+        "speed_loss": speed_loss,
+        "speed_dropout": speed_dropout,
+        "keep_stopped": keep_stopped,
+    }  # the TrainConfig fields an ablation sets through spec.train, as they are given here
+    options = {k: v for k, v in given.items() if v is not None and v != getattr(TrainConfig, k)}
     try:
-        cfg = TrainConfig(
+        step = TrainStep(
+            data=dataset_step(data),
             variant=kind,
             seed=seed,
-            epochs=epochs,
             refurbish=refurbish,
             wp_noise=wp_noise,
-            watched_loss=loss_kind,
-            sample_budget=samples or TrainConfig.sample_budget,
-            speed_input=speed_input,
-            speed_loss=speed_loss,
-            speed_dropout=speed_dropout,
-            keep_stopped=TrainConfig.keep_stopped if keep_stopped is None else keep_stopped,
+            sample_budget=samples,
+            val=VALIDATION_STEP if val == "standard" else None if val == "none" else dataset_step(val),
+            options=tuple(options.items()),
         )
-    except ValueError as exc:
-        fail(str(exc))
-    try:
-        dataset = dataset_arg(data)
-    except DatasetError as exc:
+        step.train_config()  # refuses bad options before any work
+    except (DatasetError, ValueError) as exc:
         fail(str(exc))
     with progress_bar() as bar:
-        val_set = None
-        if val == "town02":
-            fail(
-                "the validation drive is a held-out Town01 collection now "
-                "(no choice may read the test town): use --val standard"
-            )
-        if val == "standard":
+        if step.val == VALIDATION_STEP and not step.val.is_done():
             task = bar.add_task("validation set (Town01, held out)", total=1000)
-            path = collect(
-                VALIDATION, on_progress=lambda f, m: bar.update(task, completed=int(1000 * f))
-            ).path
-            val_set = dataset_arg(str(path))
-        elif val != "none":
-            try:
-                val_set = dataset_arg(val)
-            except DatasetError as exc:
-                fail(str(exc))
+            step.val.run(lambda f, m: bar.update(task, completed=int(1000 * f)))
         task = bar.add_task(f"train {variant}", total=1000)
         try:
-            result = train(
-                cfg,
-                dataset,
-                val=val_set,
-                device=device,
-                on_progress=lambda f, m: bar.update(task, completed=int(1000 * f), description=m),
+            summary = step.run(
+                lambda f, m: bar.update(task, completed=int(1000 * f), description=m), device=device
             )
         except ValueError as exc:
             fail(str(exc))
-    emit(result.summary(), as_json)
+    emit(summary, as_json)
 
 
 def bench_cmd(
@@ -213,42 +199,40 @@ def bench_cmd(
     """Drive a suite's episodes with a trained model (or the expert, or the oracle: the waypoints
     a perfect network would predict, through the same controller) as the ego; finished episodes
     are stored in `runs/bench/<hash>/` and never rerun."""
-    from lbw.bench.runner import BenchConfig, BenchError, bench
+    from lbw.bench.runner import BenchError
     from lbw.model.checkpoint import CheckpointError
+    from lbw.steps import BenchStep
 
     town_name, specs = suite_specs(suite, town, episodes)
     for name, value in (("--batch", batch), ("--workers", workers)):
         if value < 1:
             fail(f"{name} must be >= 1")
-    tuned = None
+    settings: dict = {}
     if controller is not None:
-        from lbw.ablation import controller_config
-
         try:
             settings = json.loads(controller)
             if not isinstance(settings, dict):
                 raise ValueError("expected a JSON object of ControllerConfig fields")
-            if model == "expert":
+            if model == "expert":  # even "{}": the option means nothing here
                 raise ValueError("the expert drives without the waypoint controller")
-            tuned = controller_config(settings)
+            BenchStep(model, suite, controller=tuple(settings.items())).bench_config()
         except ValueError as exc:  # json.JSONDecodeError is one
             fail(f"--controller: {exc}")
-    config = BenchConfig(
-        model=model, suite=suite, town=town_name, seed=seed, episodes=len(specs), controller=tuned
+    step = BenchStep(
+        model, suite, seed=seed, episodes=len(specs), controller=tuple(settings.items()), town=town_name
     )
     try:
-        config.model_file()  # a missing model is refused before a progress bar is drawn
+        step.bench_config().model_file()  # a missing model is refused before a progress bar is drawn
     except BenchError as exc:
         fail(str(exc))
     with progress_bar() as bar:
         task = bar.add_task(f"bench {Path(model).name} {suite} {town_name}", total=len(specs))
         try:
-            result = bench(
-                config,
+            result = step.bench(
+                lambda f, m: bar.update(task, completed=round(f * len(specs))),
                 workers=workers,
                 batch=batch,
-                record=record,
-                on_progress=lambda f, m: bar.update(task, completed=round(f * len(specs))),
+                record_all=record,
             )
         except (BenchError, CheckpointError) as exc:
             fail(str(exc))

@@ -15,12 +15,12 @@ which stores each step as a job and calls ``run_step`` in a worker.
 
 from __future__ import annotations
 
-import enum
 import multiprocessing
 import os
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any
 
 from lbw.ablation import (
@@ -35,27 +35,38 @@ from lbw.ablation import (
     controller_config,
     preset,
 )
-from lbw.artifacts import config_hash
-from lbw.bench.runner import BenchConfig, bench
-from lbw.bench.runner import is_done as bench_done
-from lbw.data.collect import CollectConfig, collect, dataset_path
-from lbw.data.drive import DriveConfig
-from lbw.sim.world_types import Traffic
+from lbw.steps import (
+    EXPERT,
+    ORACLE,
+    REFERENCES,
+    VALIDATION_STEP,
+    BenchStep,
+    CollectStep,
+    PipelineStep,
+    StepKind,
+    TrainStep,
+    frozen,
+    run_step,
+    step_from_dict,
+)
 from lbw.tables import markdown, tables
-from lbw.train.bc import VALIDATION, TrainConfig, Variant, model_dir, model_key_for, stored_model
+from lbw.train.bc import Variant
 
 Progress = Callable[[float, str], None]
-EXPERT = "expert"
-ORACLE = "oracle"
-REFERENCES = (EXPERT, ORACLE)  # benches without a model: the reference rows
-__all__ = [  # the spec's names too (lbw.ablation), as the CLI and the service use them from here
+__all__ = [  # the spec's and the steps' names too, as the CLI and the service use them from here
     "DATA_SEED",
+    "EXPERT",
+    "ORACLE",
+    "REFERENCES",
     "TOWN02_SUITES",
     "TOWN03_SUITES",
     "TRAIN_OVERRIDES",
     "AblationSpec",
+    "BenchStep",
+    "CollectStep",
     "NoiseStudy",
     "PRESETS",
+    "TrainStep",
     "apply_train_overrides",
     "bench_rows",
     "controller_config",
@@ -69,81 +80,37 @@ __all__ = [  # the spec's names too (lbw.ablation), as the CLI and the service u
     "run_plan",
     "stored_results",
     "run_step",
+    "step_from_dict",
     "tables",
 ]
 
 
-class StepKind(enum.StrEnum):
-    COLLECT = "collect"
-    TRAIN = "train"
-    BENCH = "bench"
-
-
 @dataclass(frozen=True)
 class Step:
-    kind: StepKind
-    key: str  # content hash of the config; the artifact folder of collect and train steps
-    params: dict[str, Any]  # JSON; run_step(kind, params) rebuilds the config from it
-    deps: tuple[str, ...]
-    label: str
+    """One node of a plan: its typed step config, the keys of the steps it waits for, a label for
+    people and the results cell a bench belongs to."""
+
+    config: PipelineStep
+    deps: tuple[str, ...] = ()
+    label: str = ""
     tags: dict[str, Any] = field(default_factory=dict)  # what a bench result is a cell of
 
+    @cached_property
+    def key(self) -> str:
+        """The config's content hash; the artifact folder of collect and train steps."""
+        return self.config.key()
 
-# -- configs from params (the JSON a job row stores) ----------------------------------------------
-def collect_config(p: dict[str, Any]) -> CollectConfig:
-    drive = DriveConfig(
-        town=p["town"],
-        minutes=float(p["minutes"]),
-        seed=int(p["seed"]),
-        traffic=Traffic(p["traffic"]),
-        held_out=bool(p.get("held_out", False)),
-    )
-    return CollectConfig(drive=drive)
+    @property
+    def kind(self) -> StepKind:
+        return self.config.kind
 
-
-def train_config(p: dict[str, Any]) -> TrainConfig:
-    cfg = TrainConfig(
-        variant=Variant(p["variant"]),
-        seed=int(p["seed"]),
-        refurbish=p.get("refurbish"),
-        wp_noise=float(p.get("wp_noise", 0.0)),
-        init=_train_key(p["init"]) if p.get("init") else None,
-    )
-    cfg = apply_train_overrides(cfg, p.get("train") or {})
-    return replace(cfg, sample_budget=int(p["sample_budget"])) if p.get("sample_budget") else cfg
-
-
-def _train_key(p: dict[str, Any]) -> str:
-    val = VALIDATION.key() if p["validate"] else None
-    return model_key_for(train_config(p), collect_config(p["data"]).key(), val)
-
-
-def bench_config(p: dict[str, Any]) -> BenchConfig:
-    model = p["model"] if p["model"] in REFERENCES else str(model_dir(_train_key(p["model"])))
-    controller = controller_config(p["controller"]) if p.get("controller") else None
-    return BenchConfig(
-        model=model, suite=p["suite"], seed=int(p["seed"]), episodes=p.get("episodes"), controller=controller
-    )
+    @property
+    def params(self) -> dict[str, Any]:
+        """The JSON a job row stores: ``step_from_dict(kind, params)`` is the config again."""
+        return self.config.to_dict()
 
 
 # -- expansion -------------------------------------------------------------------------------------
-def _collect_step(p: dict[str, Any], label: str) -> Step:
-    return Step(StepKind.COLLECT, collect_config(p).key(), p, (), label)
-
-
-def _train_step(p: dict[str, Any], deps: tuple[str, ...]) -> Step:
-    extra = f" beta {p['refurbish']}" if p.get("refurbish") is not None else ""
-    extra += f" noise {p['wp_noise']} m" if p.get("wp_noise") else ""
-    extra += f" fine-tuned on {p['data']['town']}" if p.get("init") else ""
-    minutes = p["init"]["data"]["minutes"] if p.get("init") else p["data"]["minutes"]
-    label = f"train {p['variant']} {minutes:g} min seed {p['seed']}{extra}"
-    return Step(StepKind.TRAIN, _train_key(p), p, deps, label)
-
-
-def _bench_step(p: dict[str, Any], dep: str | None, tags: dict[str, Any], label: str) -> Step:
-    return Step(StepKind.BENCH, config_hash(p, salt="bench-step"), p, (dep,) if dep else (), label, tags)
-
-
 def expand(spec: AblationSpec) -> list[Step]:
     """The plan's steps in dependency order, each once. Town02 suites bench the Town01 models;
     Town03 suites (Table 2) bench each variant fine-tuned on the adaptation data from its model
@@ -154,85 +121,61 @@ def expand(spec: AblationSpec) -> list[Step]:
         steps.setdefault(step.key, step)
         return step.key
 
-    val_key = None
-    if spec.validate_models:
-        val_key = add(
-            Step(StepKind.COLLECT, VALIDATION.key(), _drive_params(VALIDATION), (), "collect validation")
-        )
+    val = VALIDATION_STEP if spec.validate_models else None
+    val_key = add(Step(val, (), "collect validation")) if val else None
     town02 = [s for s in spec.suites if s not in TOWN03_SUITES]
     town03 = [s for s in spec.suites if s in TOWN03_SUITES]
-    adapt = {"town": "Town03", "minutes": spec.adaptation_minutes, "seed": spec.data_seed}
-    adapt |= {"traffic": str(spec.traffic), "held_out": True}
+    adapt = CollectStep("Town03", spec.adaptation_minutes, spec.data_seed, spec.traffic, held_out=True)
     for variant, budget, seed, beta, noise in _grid(spec):
-        data = {
-            "town": spec.town,
-            "minutes": float(budget),
-            "seed": spec.data_seed,
-            "traffic": str(spec.traffic),
-        }
-        data_key = add(_collect_step(data, f"collect {spec.town} {budget:g} min"))
-        base = {
-            "data": data,
-            "seed": seed,
-            "sample_budget": spec.sample_budget,
-            "validate": spec.validate_models,
-        }
-        if spec.train:  # only then: the keys of plans without overrides stay what they were
-            base["train"] = dict(spec.train)
+        data = CollectStep(spec.town, budget, spec.data_seed, spec.traffic)
+        data_key = add(Step(data, (), f"collect {spec.town} {budget:g} min"))
+        base = TrainStep(
+            data, Variant.EGO, seed, sample_budget=spec.sample_budget, val=val, options=frozen(spec.train)
+        )
         deps = tuple(k for k in (data_key, val_key) if k)
         if beta is not None:  # refurbishment reuses the ego model of the same data and seed
-            deps += (add(_train_step({**base, "variant": "ego", "refurbish": None, "wp_noise": 0.0}, deps)),)
-        train = {**base, "variant": str(variant), "refurbish": beta, "wp_noise": noise}
+            deps += (add(_train_step(base, deps)),)
+        train = replace(base, variant=variant, refurbish=beta, wp_noise=noise)
         model_key = add(_train_step(train, deps))
         plain = beta is None and noise == 0
         tags = {"variant": str(variant), "budget": budget, "seed": seed, "refurbish": beta, "wp_noise": noise}
         for suite in town02:
-            _add_bench(add, spec, train, model_key, {**tags, "table": "table1" if plain else "table3"}, suite)
-        if town03 and plain and budget == max(spec.budgets):
-            adapt_key = add(
-                _collect_step(adapt, f"collect Town03 {spec.adaptation_minutes:g} min adaptation")
+            add(
+                _model_bench(
+                    spec, train, model_key, {**tags, "table": "table1" if plain else "table3"}, suite
+                )
             )
-            tuned = {**train, "data": adapt, "init": train, "sample_budget": spec.adaptation_samples}
+        if town03 and plain and budget == max(spec.budgets):
+            label = f"collect Town03 {spec.adaptation_minutes:g} min adaptation"
+            adapt_key = add(Step(adapt, (), label))
+            tuned = replace(train, data=adapt, init=train, sample_budget=spec.adaptation_samples)
             tuned_key = add(_train_step(tuned, tuple(k for k in (adapt_key, val_key, model_key) if k)))
             for suite in town03:
-                _add_bench(add, spec, tuned, tuned_key, {**tags, "table": "table2"}, suite)
+                add(_model_bench(spec, tuned, tuned_key, {**tags, "table": "table2"}, suite))
     for reference, wanted in ((EXPERT, spec.expert), (ORACLE, spec.oracle)):
         if wanted:
             for suite in spec.suites:
                 tags = {"variant": reference, "suite": suite, "table": reference}
-                add(
-                    _bench_step(
-                        _bench_params(spec, reference, suite), None, tags, f"bench {reference} {suite}"
-                    )
-                )
+                add(Step(_bench(spec, reference, suite), (), f"bench {reference} {suite}", tags))
     return list(steps.values())
 
 
-def _add_bench(
-    add: Callable[[Step], str],
-    spec: AblationSpec,
-    train: dict[str, Any],
-    model_key: str,
-    tags: dict[str, Any],
-    suite: str,
-) -> None:
-    label = f"bench {train['variant']} {tags['budget']:g} min s{tags['seed']} {suite}"
-    add(_bench_step(_bench_params(spec, train, suite), model_key, {**tags, "suite": suite}, label))
+def _train_step(train: TrainStep, deps: tuple[str, ...]) -> Step:
+    return Step(train, deps, train.label())
 
 
-def _bench_params(spec: AblationSpec, model: dict[str, Any] | str, suite: str) -> dict[str, Any]:
-    """A bench step's params: the model's train params (or "expert") on ``suite``, and the
-    controller's settings when the spec changes them (the expert drives without it)."""
-    params = {
-        "model": model,
-        "suite": suite,
-        "seed": spec.bench_seed,
-        "episodes": spec.episodes,
-        "record": spec.record_episodes,
-    }
-    if spec.controller and model != EXPERT:  # only then: the keys of other plans stay what they were
-        params["controller"] = dict(spec.controller)
-    return params
+def _model_bench(
+    spec: AblationSpec, train: TrainStep, model_key: str, tags: dict[str, Any], suite: str
+) -> Step:
+    label = f"bench {train.variant} {tags['budget']:g} min s{tags['seed']} {suite}"
+    return Step(_bench(spec, train, suite), (model_key,), label, {**tags, "suite": suite})
+
+
+def _bench(spec: AblationSpec, model: TrainStep | str, suite: str) -> BenchStep:
+    """A bench of ``model`` (a train step, "expert" or "oracle") on ``suite``, with the spec's
+    controller settings (the expert drives without the controller)."""
+    controller = frozen(spec.controller) if model != EXPERT else ()
+    return BenchStep(model, suite, spec.bench_seed, spec.episodes, spec.record_episodes, controller)
 
 
 def _grid(spec: AblationSpec) -> list[tuple[Variant, float, int, float | None, float]]:
@@ -255,38 +198,9 @@ def _grid(spec: AblationSpec) -> list[tuple[Variant, float, int, float | None, f
     return rows
 
 
-def _drive_params(cfg: CollectConfig) -> dict[str, Any]:
-    d = cfg.drive
-    return {"town": d.town, "minutes": d.minutes, "seed": d.seed, "traffic": str(d.traffic)}
-
-
 # -- running ---------------------------------------------------------------------------------------
 def is_done(step: Step) -> bool:
-    if step.kind == StepKind.COLLECT:
-        return (dataset_path(collect_config(step.params)) / "meta.json").is_file()
-    if step.kind == StepKind.TRAIN:
-        return stored_model(step.key) is not None  # the rule train() reuses a model by
-    cfg = bench_config(step.params)
-    trained = cfg.model in REFERENCES or stored_model(_train_key(step.params["model"])) is not None
-    return trained and bench_done(cfg, int(step.params.get("record", 0)))
-
-
-def run_step(kind: str, params: dict[str, Any], on_progress: Progress | None = None) -> dict[str, Any]:
-    """Run one step here and return its JSON result (a reused artifact returns at once)."""
-    from lbw.data.store import read_dataset
-    from lbw.train.bc import train
-
-    kind = StepKind(kind)
-    if kind == StepKind.COLLECT:
-        return collect(collect_config(params), on_progress=on_progress).summary()
-    if kind == StepKind.TRAIN:
-        if (stored := stored_model(_train_key(params))) is not None:
-            return stored.summary()  # reused: no need to read the datasets
-        data = read_dataset(dataset_path(collect_config(params["data"])))
-        val = read_dataset(dataset_path(VALIDATION)) if params["validate"] else None
-        return train(train_config(params), data, val=val, on_progress=on_progress).summary()
-    result = bench(bench_config(params), record_first=int(params.get("record", 0)), on_progress=on_progress)
-    return {**result.summary(), "episode_results": [r.to_json() for r in result.episodes]}
+    return step.config.is_done()
 
 
 def stored_results(steps: list[Step]) -> dict[str, dict[str, Any]]:
@@ -296,7 +210,7 @@ def stored_results(steps: list[Step]) -> dict[str, dict[str, Any]]:
     if missing:
         shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
         raise ValueError(f"{len(missing)} of {len(steps)} steps are not done ({shown})")
-    return {s.key: run_step(str(s.kind), s.params) for s in steps}
+    return {s.key: s.config.run() for s in steps}
 
 
 def results_report(

@@ -63,7 +63,7 @@ def test_bench_json_contract() -> None:
 
 def test_bench_takes_the_controller_an_ablation_would_give() -> None:
     from lbw.ablation import AblationSpec
-    from lbw.pipeline import StepKind, bench_config, expand
+    from lbw.pipeline import StepKind, expand
 
     settings = {"lookahead_min": 4.0, "lateral": "tangent-arc"}
     args = ["bench", "--model", "oracle", "--suite", "nc-empty", "--episodes", "1", "--json"]
@@ -71,7 +71,7 @@ def test_bench_takes_the_controller_an_ablation_would_give() -> None:
     assert result.exit_code == 0, result.output
     spec = AblationSpec(variants=["ego"], budgets=[1], suites=["nc-empty"], episodes=1, controller=settings)
     oracle = next(s for s in expand(spec) if s.kind == StepKind.BENCH and s.tags["variant"] == "oracle")
-    assert Path(_last_json(result.stdout)["path"]).name == bench_config(oracle.params).key()
+    assert Path(_last_json(result.stdout)["path"]).name == oracle.config.bench_config().key()
 
 
 @pytest.mark.parametrize(

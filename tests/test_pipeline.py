@@ -15,13 +15,11 @@ from lbw.pipeline import (
     PRESETS,
     AblationSpec,
     StepKind,
-    bench_config,
     bench_rows,
     expand,
     is_done,
     preset,
     run_plan,
-    train_config,
 )
 from lbw.tables import markdown, tables
 
@@ -62,8 +60,8 @@ def test_expansion_shares_data_and_ego_models() -> None:
     assert kinds.count(StepKind.COLLECT) == 3  # two budgets + the validation drive
     # ego: 2 budgets x 2 seeds; lbw and lbw-late with and without refurbishment: 2 x 2 x 2 x 2
     assert kinds.count(StepKind.TRAIN) == 4 + 16
-    refurbished = [s for s in steps if s.kind == StepKind.TRAIN and s.params["refurbish"] is not None]
-    ego_keys = {s.key for s in steps if s.kind == StepKind.TRAIN and s.params["variant"] == "ego"}
+    refurbished = [s for s in steps if s.kind == StepKind.TRAIN and s.config.refurbish is not None]
+    ego_keys = {s.key for s in steps if s.kind == StepKind.TRAIN and s.config.variant == "ego"}
     assert all(set(s.deps) & ego_keys for s in refurbished)
     benches = [s for s in steps if s.kind == StepKind.BENCH]
     assert len(benches) == (4 + 16 + 2) * 3  # every model, the expert and the oracle on three suites
@@ -77,16 +75,16 @@ def test_training_options_and_the_data_seed_reach_every_step_they_concern() -> N
     before, after = expand(plain), expand(tuned)
     for step in after:
         if step.kind == StepKind.TRAIN:  # every model, the refurbishing ego and the fine-tuned ones too
-            cfg = train_config(step.params)
+            cfg = step.config.train_config()
             assert (cfg.epochs, cfg.speed_input) == (3, True), step.label
         if step.kind == StepKind.COLLECT and "validation" not in step.label:
-            assert step.params["seed"] == 7, step.label
+            assert step.config.seed == 7, step.label
     # every collect, train and model bench key moved; the validation and the reference benches not
     assert [s.label for s in before] == [s.label for s in after]
     for b, a in zip(before, after, strict=True):
         fixed = a.label == "collect validation" or a.tags.get("variant") in ("expert", "oracle")
         assert (a.key == b.key) == fixed, a.label
-    assert all("train" not in s.params for s in before if s.kind == StepKind.TRAIN)  # keys as before
+    assert all(not s.config.options for s in before if s.kind == StepKind.TRAIN)  # keys as before
 
 
 def test_a_controller_setting_reaches_the_model_and_oracle_benches_only() -> None:
@@ -98,11 +96,11 @@ def test_a_controller_setting_reaches_the_model_and_oracle_benches_only() -> Non
         if a.kind != StepKind.BENCH:
             assert a.key == b.key, a.label
             continue
-        cfg = bench_config(a.params)
+        cfg = a.config.bench_config()
         if a.tags["variant"] == "expert":  # the expert drives without the waypoint controller
             assert (a.key, cfg.controller) == (b.key, None)
         else:
-            assert a.key != b.key and bench_config(b.params).controller is None, a.label
+            assert a.key != b.key and b.config.bench_config().controller is None, a.label
             assert (cfg.controller.lookahead_min, str(cfg.controller.lateral)) == (4.0, "tangent-arc")
             assert cfg.controller.speed_gain == ControllerConfig().speed_gain  # the rest as it was
 
@@ -110,11 +108,11 @@ def test_a_controller_setting_reaches_the_model_and_oracle_benches_only() -> Non
 def test_town03_suites_bench_fine_tuned_models() -> None:
     spec = AblationSpec(variants=["ego", "lbw"], budgets=[10, 30], suites=["nc-regular", "t3-ob"])
     steps = expand(spec)
-    tuned = [s for s in steps if s.kind == StepKind.TRAIN and s.params.get("init")]
+    tuned = [s for s in steps if s.kind == StepKind.TRAIN and s.config.init]
     assert len(tuned) == 2 and all(
-        s.params["data"]["held_out"] and s.params["init"]["data"]["minutes"] == 30 for s in tuned
+        s.config.data.held_out and s.config.init.data.minutes == 30 for s in tuned
     )
-    base_keys = {s.key for s in steps if s.kind == StepKind.TRAIN and not s.params.get("init")}
+    base_keys = {s.key for s in steps if s.kind == StepKind.TRAIN and not s.config.init}
     assert all(set(s.deps) & base_keys for s in tuned)
     t2 = [s for s in steps if s.kind == StepKind.BENCH and s.tags["table"] == "table2"]
     assert {s.tags["suite"] for s in t2} == {"t3-ob"} and {s.deps[0] for s in t2} == {s.key for s in tuned}

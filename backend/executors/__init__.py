@@ -1,6 +1,6 @@
 """How a claimed job runs: in a child process (``local``) or as a Ray task (``ray``).
 
-An executor only runs ``lbw.pipeline.run_step(kind, params, on_progress)`` somewhere and hands
+An executor only runs ``lbw.steps.run_step(kind, params, on_progress)`` somewhere and hands
 back its progress and outcome; the worker that claimed the job alone writes the database.
 """
 

@@ -132,7 +132,7 @@ def job_main(kind: str, params: dict, conn: Connection, log_path: str, parent: i
         import torch
 
         torch.set_num_threads(threads)
-        from lbw.pipeline import run_step
+        from lbw.steps import run_step
 
         logging.getLogger("lbw.job").info("running %s step", kind)
         result = run_step(kind, params, on_progress=on_progress)

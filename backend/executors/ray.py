@@ -57,7 +57,7 @@ def ray_job(job_id: int, kind: str, params: dict, board: Any, threads: int) -> d
         import torch
 
         torch.set_num_threads(threads)
-        from lbw.pipeline import run_step
+        from lbw.steps import run_step
 
         out: dict[str, Any] = {"result": run_step(kind, params, on_progress=on_progress)}
     except Exception as exc:
