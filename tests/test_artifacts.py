@@ -13,10 +13,10 @@ from lbw.train.bc import TrainConfig
 
 def test_keys_of_existing_configs_do_not_move() -> None:
     """Every stored dataset and model is found by these keys: a change here orphans runs/ (bump
-    the format's VERSION instead when a config's meaning changes)."""
-    # dataset v3 (samples carry their label's cause) moved these on purpose
-    assert CollectConfig().key() == "d1f05953efb5681e"
-    assert CollectConfig(drive=DriveConfig(minutes=60.0)).key() == "fd3608472d717773"
+    lbw.code_versions.CODE_VERSIONS instead when a config's meaning changes)."""
+    # dataset code 4 (World.respawn moves the pymunk body) moved these on purpose
+    assert CollectConfig().key() == "00b28974f333066c"
+    assert CollectConfig(drive=DriveConfig(minutes=60.0)).key() == "36121c1b30a8da29"
     assert config_hash(TrainConfig()) == "84b7e0dc1d961ec4"
 
 

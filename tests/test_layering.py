@@ -3,50 +3,13 @@ under TYPE_CHECKING): lbw never imports backend, and no module imports one that 
 
 from __future__ import annotations
 
-import ast
-from pathlib import Path
+from lbw.code_versions import import_graph as project_imports
 
-ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("lbw", "backend")
 
 
-def _modules() -> dict[str, Path]:
-    out = {}
-    for pkg in PACKAGES:
-        for path in (ROOT / pkg).rglob("*.py"):
-            name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
-            out[name.removesuffix(".__init__")] = path
-    return out
-
-
 def import_graph() -> dict[str, set[str]]:
-    """module -> the project modules it imports (a ``from package import name`` counts as the
-    module ``package.name`` when that is one, else as ``package``)."""
-    modules = _modules()
-
-    def resolve(name: str) -> str | None:
-        while name and name not in modules:
-            name = name.rpartition(".")[0]
-        return name or None
-
-    graph: dict[str, set[str]] = {m: set() for m in modules}
-    for module, path in modules.items():
-        package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-        for node in ast.walk(ast.parse(path.read_text())):
-            targets: list[str] = []
-            if isinstance(node, ast.Import):
-                targets = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                base = node.module or ""
-                if node.level:
-                    parts = package.split(".")[: len(package.split(".")) - node.level + 1]
-                    base = ".".join([*parts, base] if base else parts)
-                targets = [f"{base}.{a.name}" for a in node.names]  # a module, or a name in ``base``
-            for target in targets:
-                found = resolve(target)
-                if found and found != module:
-                    graph[module].add(found)
-    return graph
+    return project_imports(PACKAGES)
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:

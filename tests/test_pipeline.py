@@ -109,9 +109,7 @@ def test_town03_suites_bench_fine_tuned_models() -> None:
     spec = AblationSpec(variants=["ego", "lbw"], budgets=[10, 30], suites=["nc-regular", "t3-ob"])
     steps = expand(spec)
     tuned = [s for s in steps if s.kind == StepKind.TRAIN and s.config.init]
-    assert len(tuned) == 2 and all(
-        s.config.data.held_out and s.config.init.data.minutes == 30 for s in tuned
-    )
+    assert len(tuned) == 2 and all(s.config.data.held_out and s.config.init.data.minutes == 30 for s in tuned)
     base_keys = {s.key for s in steps if s.kind == StepKind.TRAIN and not s.config.init}
     assert all(set(s.deps) & base_keys for s in tuned)
     t2 = [s for s in steps if s.kind == StepKind.BENCH and s.tags["table"] == "table2"]

@@ -29,14 +29,11 @@ from lbw.artifacts import OMIT_DEFAULT, code_version, config_dict, config_hash, 
 from lbw.bench.episode import EpisodeResult, Outcome
 from lbw.bench.suites import EpisodeSpec, get_suite, suite_episodes
 from lbw.bench.summary import summarize
+from lbw.code_versions import CODE_VERSIONS
 from lbw.control.pid import ControllerConfig
 from lbw.model.checkpoint import MODEL_FILE
 
 Progress = Callable[[float, str], None]
-# bump when episode rules or the agent change what a config produces. 2: collisions counted per
-# contact, collision records and turn deviations, opposite lane by the footprint, the controller
-# chosen on the oracle (its config is part of the key)
-BENCH_VERSION = 2
 EXPERT = "expert"
 ORACLE = "oracle"  # the true route at the expert's planned speeds, through the learned agent's controller
 REFERENCES = (EXPERT, ORACLE)  # policies that need no model file
@@ -94,7 +91,7 @@ class BenchConfig:
         }
         if self.model != EXPERT:  # the waypoint controller decides what a model's waypoints do
             identity["controller"] = config_dict(self.controller or ControllerConfig())
-        return config_hash(identity, salt=f"bench-v{BENCH_VERSION}")
+        return config_hash(identity, salt=f"bench-v{CODE_VERSIONS['episode']}")
 
 
 @dataclass(frozen=True)
@@ -295,7 +292,7 @@ def bench(
     episodes = [r for r in results if r is not None]
     meta = {
         "format": "lbw-bench",
-        "version": BENCH_VERSION,
+        "version": CODE_VERSIONS["episode"],
         "key": folder.name,
         "config": config_dict(config),
         "town": config.town_name,

@@ -16,6 +16,7 @@ import numpy as np
 
 from lbw.artifacts import code_version, config_dict, config_hash, runs_dir
 from lbw.bev.render import BevConfig, BevRenderer
+from lbw.code_versions import CODE_VERSIONS
 from lbw.data.cause_metrics import cause_metrics
 from lbw.data.drive import DriveConfig, drive
 from lbw.data.samples import (
@@ -40,7 +41,7 @@ class CollectConfig:
     bev: BevConfig = field(default_factory=BevConfig)  # the grid the BEV IoU figures are measured on
 
     def key(self) -> str:
-        return config_hash(self, salt=f"dataset-v{VERSION}")
+        return config_hash(self, salt=f"dataset-v{VERSION}-code{CODE_VERSIONS['dataset']}")
 
 
 @dataclass(frozen=True)

@@ -135,6 +135,13 @@ class CollisionSpace:
         buf.set_float_buf(np.ascontiguousarray(data[self._batch_order][:, self._batch_columns]).reshape(-1))
         pmb.set_space_bodies(self.space, pmb.BodyFields.POSITION | pmb.BodyFields.ANGLE, buf)
 
+    def moved(self, vehicle: int, pose: np.ndarray, ped_xy: np.ndarray) -> None:
+        """``vehicle`` was moved between steps (a respawn): sync the bodies and update its shape's
+        cached outline, which pymunk otherwise updates only in the next step, so that queries
+        before it (a LiDAR scan) find the vehicle where it is."""
+        self.sync(pose, ped_xy)
+        self.space.reindex_shapes_for_body(self._bodies[vehicle])
+
     def step(self, dt: float, step_count: int) -> list[Event]:
         """Step the space by ``dt``; the collisions that begin, as events of step ``step_count``,
         sorted by vehicle, type and counterpart."""

@@ -311,6 +311,8 @@ class World:
             far = not self.has_ego or np.linalg.norm(self.pose[0, :2] - xy) > 40.0
             if clear and far:
                 self._place(i, lid, s)
+                # the bodies too: a query between steps (a LiDAR scan) sees the vehicle where it is
+                self.collisions.moved(i, self.pose, self.peds.xy)
                 self.respawns += 1
                 return True
         return False

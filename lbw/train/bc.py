@@ -34,6 +34,7 @@ import torch
 
 from lbw.artifacts import OMIT_DEFAULT, code_version, config_dict, config_hash, runs_dir
 from lbw.bev.render import BevConfig
+from lbw.code_versions import CODE_VERSIONS
 from lbw.data.collect import CollectConfig
 from lbw.data.drive import DriveConfig
 from lbw.data.samples import EGO, LBW
@@ -46,7 +47,6 @@ from lbw.sim.world_types import Traffic
 from lbw.train.refurbish import refurbish
 
 Progress = Callable[[float, str], None]
-MODEL_VERSION = 1  # bump when training code changes what a config produces
 # the held-out validation collection: ego samples of 5 minutes of the training town (Town01) in
 # dense traffic, as the training data, under another data seed (PROTOCOL.md: no design choice may
 # read the test towns; the validation drive was on Town02 before)
@@ -168,7 +168,7 @@ def model_key(cfg: TrainConfig, data: StoredDataset, val: StoredDataset | None) 
 def model_key_for(cfg: TrainConfig, data_key: str, val_key: str | None) -> str:
     """The model's folder name from the dataset keys alone: a plan knows it before collecting."""
     parts = {"train": config_dict(cfg), "data": data_key, "val": val_key}
-    return config_hash(parts, salt=f"model-v{MODEL_VERSION}")
+    return config_hash(parts, salt=f"model-v{CODE_VERSIONS['model']}")
 
 
 def model_dir(key: str) -> Path:

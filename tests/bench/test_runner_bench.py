@@ -19,6 +19,7 @@ from runner_fakes import SPECS, Bench, Clock, Episodes, FakeExecutor, _config, _
 from lbw.bench import episode, runner
 from lbw.bench.runner import BenchConfig, BenchError, bench, bench_path, is_done, stored_episodes
 from lbw.bench.summary import summarize
+from lbw.code_versions import CODE_VERSIONS
 from lbw.control.pid import ControllerConfig
 
 
@@ -101,7 +102,7 @@ def test_a_fresh_bench_plays_every_episode_in_this_process(world) -> None:
     assert result.path == folder and result.episodes == expected and result.reused is False
     assert result.meta == {
         "format": "lbw-bench",
-        "version": 2,
+        "version": CODE_VERSIONS["episode"],
         "key": config.key(),
         "config": {
             "model": "expert",

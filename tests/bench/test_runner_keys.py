@@ -9,8 +9,8 @@ import pytest
 from runner_fakes import SPECS, _config
 
 from lbw.artifacts import config_dict, config_hash
-from lbw.bench import runner
 from lbw.bench.runner import BenchConfig, BenchError
+from lbw.code_versions import CODE_VERSIONS
 from lbw.control.pid import ControllerConfig
 
 # -- the folder key -----------------------------------------------------------------------------
@@ -22,17 +22,17 @@ def _identity(model: str, **kw) -> dict:
 
 def test_the_bench_key_of_the_expert_names_suite_town_seed_and_time_limit() -> None:
     base = BenchConfig("expert", "nc-regular")
-    assert base.key() == config_hash(_identity("expert"), salt="bench-v2")
+    assert base.key() == config_hash(_identity("expert"), salt="bench-v3")
     assert BenchConfig("expert", "nc-regular", town="Town02", episodes=7).key() == base.key()
     assert BenchConfig("expert", "nc-regular", town="Town01", seed=3, max_seconds=4).key() == config_hash(
-        _identity("expert", town="Town01", seed=3, max_seconds=4.0), salt="bench-v2"
+        _identity("expert", town="Town01", seed=3, max_seconds=4.0), salt="bench-v3"
     )
     assert (
         BenchConfig("expert", "nc-regular", max_seconds=4).key()
         == BenchConfig("expert", "nc-regular", max_seconds=4.0).key()
     )  # 4 s is 4.0 s
     assert BenchConfig("expert", "nc-dense").key() == config_hash(
-        {**_identity("expert"), "suite": "nc-dense"}, salt="bench-v2"
+        {**_identity("expert"), "suite": "nc-dense"}, salt="bench-v3"
     )
 
 
@@ -44,7 +44,7 @@ def test_the_bench_key_of_a_model_names_its_content_and_the_controller(tmp_path,
     copy = tmp_path / "copy.pt"
     copy.write_bytes(b"abc")
     expected = config_hash(
-        _identity("ba7816bf8f01cfea", controller=controller), salt="bench-v2"
+        _identity("ba7816bf8f01cfea", controller=controller), salt="bench-v3"
     )  # sha256("abc")
     assert BenchConfig(str(folder), "nc-regular").key() == expected
     assert BenchConfig(str(folder / "model.pt"), "nc-regular").key() == expected
@@ -52,21 +52,21 @@ def test_the_bench_key_of_a_model_names_its_content_and_the_controller(tmp_path,
     copy.write_bytes(b"abd")
     other = hashlib.sha256(b"abd").hexdigest()[:16]
     assert BenchConfig(str(copy), "nc-regular").key() == config_hash(
-        _identity(other, controller=controller), salt="bench-v2"
+        _identity(other, controller=controller), salt="bench-v3"
     )
     assert BenchConfig("oracle", "nc-regular").key() == config_hash(
-        _identity("oracle", controller=controller), salt="bench-v2"
+        _identity("oracle", controller=controller), salt="bench-v3"
     )
     tuned = ControllerConfig(lookahead_min=4.0)  # a bench with another controller is another bench
     assert BenchConfig("oracle", "nc-regular", controller=tuned).key() == config_hash(
-        _identity("oracle", controller=config_dict(tuned)), salt="bench-v2"
+        _identity("oracle", controller=config_dict(tuned)), salt="bench-v3"
     )
     assert (
         BenchConfig("oracle", "nc-regular", controller=ControllerConfig()).key()
         == BenchConfig("oracle", "nc-regular").key()
     )
-    monkeypatch.setattr(runner, "BENCH_VERSION", 3)
-    assert BenchConfig("expert", "nc-regular").key() == config_hash(_identity("expert"), salt="bench-v3")
+    monkeypatch.setitem(CODE_VERSIONS, "episode", 4)  # another episode code: another folder
+    assert BenchConfig("expert", "nc-regular").key() == config_hash(_identity("expert"), salt="bench-v4")
 
 
 def test_a_missing_model_is_named() -> None:

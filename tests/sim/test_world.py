@@ -439,3 +439,21 @@ def test_traffic_of_unlisted_small_town_is_scaled_down() -> None:
     w = World(WorldConfig(town="Tees", traffic="regular"), town=town)
     w_big = World(WorldConfig(town="Town01", traffic="regular"))
     assert w.n < w_big.n and w.peds.count < w_big.peds.count
+
+
+def test_a_respawned_vehicle_is_where_queries_look_before_the_next_step() -> None:
+    """World.respawn moved the pose but not the pymunk body: a LiDAR scan between steps saw the
+    vehicle at its old spot."""
+    import pymunk
+
+    w = World(WorldConfig(town="Town02", traffic="regular", seed=3))
+    w.step()
+    old = w.pose[3, :2].copy()
+    assert w.respawn(3)
+    new = w.pose[3, :2]
+    assert np.linalg.norm(new - old) > 1.0
+    everything = pymunk.ShapeFilter(categories=0b001, mask=pymunk.ShapeFilter.ALL_MASKS())
+    hit = w.space.point_query_nearest((float(new[0]), float(new[1])), 0.0, everything)
+    assert hit is not None and w.identify(hit.shape) == ("vehicle", 3)
+    stale = w.space.point_query_nearest((float(old[0]), float(old[1])), 0.0, everything)
+    assert stale is None or w.identify(stale.shape) != ("vehicle", 3)
