@@ -23,6 +23,7 @@ import ast
 import hashlib
 import json
 from pathlib import Path
+from typing import Any
 
 CODE_VERSIONS = {
     # 3: the dataset format; 4: World.respawn moves the pymunk body too (the LiDAR scans after one)
@@ -101,11 +102,11 @@ def _normalised(source: str) -> str:
     return ast.dump(tree, annotate_fields=False)
 
 
-def fingerprints() -> dict[str, dict[str, object]]:
+def fingerprints() -> dict[str, dict[str, Any]]:
     """Each kind's fingerprint now, with the modules it covers."""
     graph = import_graph()
     files = modules()
-    out: dict[str, dict[str, object]] = {}
+    out: dict[str, dict[str, Any]] = {}
     for kind, producer in PRODUCERS.items():
         covered = [m for m in closure(producer, graph) if m != "lbw.code_versions"]
         digest = hashlib.sha256()
@@ -115,7 +116,7 @@ def fingerprints() -> dict[str, dict[str, object]]:
     return out
 
 
-def recorded() -> dict[str, dict[str, object]]:
+def recorded() -> dict[str, dict[str, Any]]:
     return json.loads(FINGERPRINTS.read_text()) if FINGERPRINTS.is_file() else {}
 
 
@@ -131,8 +132,8 @@ def stale() -> list[str]:
                 f"{kind}: version {version} has no recorded fingerprint (recorded: {old.get('version')})"
             )
         elif old.get("fingerprint") != now[kind]["fingerprint"]:
-            before = set(old.get("modules", []))  # type: ignore[arg-type]
-            moved = sorted(set(now[kind]["modules"]) ^ before)  # type: ignore[arg-type]
+            before = set(old.get("modules", []))
+            moved = sorted(set(now[kind]["modules"]) ^ before)
             extra = f" (modules added or removed: {', '.join(moved)})" if moved else ""
             out.append(f"{kind}: the code behind version {version} changed{extra}")
     return out
