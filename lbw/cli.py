@@ -143,6 +143,12 @@ def ablate_cmd(
     spec: Annotated[Path | None, typer.Option(help="An ablation spec as a JSON file")] = None,
     workers: Annotated[int, typer.Option(help="Steps run in parallel (processes)")] = 2,
     out: Annotated[Path | None, typer.Option(help="Also write the tables' JSON here")] = None,
+    estimate: Annotated[
+        bool,
+        typer.Option(
+            "--estimate", help="Only predict the wall hours on this machine from the stored artifacts' rates"
+        ),
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Run an ablation plan (collect -> train -> bench, cached per step) and print the paper's
@@ -154,6 +160,15 @@ def ablate_cmd(
     if workers < 1:
         fail("--workers must be >= 1")
     steps = expand(ablation)
+    if estimate:
+        from lbw.estimate import RatesError, measured_rates
+        from lbw.estimate import estimate as predict
+
+        try:
+            emit(predict(steps, measured_rates(runs_dir()), workers), as_json)
+        except RatesError as exc:
+            fail(f"{exc} in {runs_dir()}: run a smaller plan there first (e.g. --preset quick)")
+        return
     start = time.perf_counter()
     with progress_bar() as bar:
         task = bar.add_task(f"ablation: {len(steps)} steps", total=len(steps))

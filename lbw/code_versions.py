@@ -26,13 +26,15 @@ from pathlib import Path
 from typing import Any
 
 CODE_VERSIONS = {
-    # 3: the dataset format; 4: World.respawn moves the pymunk body too (the LiDAR scans after one)
-    "dataset": 4,
+    # 3: the dataset format; 4: World.respawn moves the pymunk body too (the LiDAR scans after one);
+    # 5: the compiled LiDAR (ranges as pymunk's to 1e-12 m, but at exact ties, such as pedestrians
+    # waiting on one spot, it may name the other object, and so detect another pedestrian)
+    "dataset": 5,
     "model": 1,
     # 2: collisions counted per contact, collision records and turn deviations, opposite lane by
     # the footprint, the controller chosen on the oracle (its config is part of the key); 3: as
-    # dataset 4 (background vehicles respawn during episodes)
-    "episode": 3,
+    # dataset 4 (background vehicles respawn during episodes); 4: as dataset 5 (the agent's LiDAR)
+    "episode": 4,
 }
 PRODUCERS = {"dataset": "lbw.data.collect", "model": "lbw.train.bc", "episode": "lbw.bench.runner"}
 ROOT = Path(__file__).resolve().parents[1]

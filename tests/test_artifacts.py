@@ -14,9 +14,9 @@ from lbw.train.bc import TrainConfig
 def test_keys_of_existing_configs_do_not_move() -> None:
     """Every stored dataset and model is found by these keys: a change here orphans runs/ (bump
     lbw.code_versions.CODE_VERSIONS instead when a config's meaning changes)."""
-    # dataset code 4 (World.respawn moves the pymunk body) moved these on purpose
-    assert CollectConfig().key() == "00b28974f333066c"
-    assert CollectConfig(drive=DriveConfig(minutes=60.0)).key() == "36121c1b30a8da29"
+    # dataset code 5 (the compiled LiDAR) moved these on purpose
+    assert CollectConfig().key() == "7fb7209ca8427fb1"
+    assert CollectConfig(drive=DriveConfig(minutes=60.0)).key() == "663e7fae12e04aaf"
     assert config_hash(TrainConfig()) == "84b7e0dc1d961ec4"
 
 

@@ -32,7 +32,7 @@ def test_a_changed_producer_or_an_unrecorded_version_is_reported(monkeypatch) ->
     now = code_versions.fingerprints()
     changed = {**now, "episode": {**now["episode"], "fingerprint": "0" * 16}}
     monkeypatch.setattr(code_versions, "fingerprints", lambda: changed)
-    assert stale() == ["episode: the code behind version 3 changed"]
+    assert stale() == [f"episode: the code behind version {CODE_VERSIONS['episode']} changed"]
     monkeypatch.setattr(code_versions, "fingerprints", lambda: now)
     monkeypatch.setitem(CODE_VERSIONS, "dataset", CODE_VERSIONS["dataset"] + 1)
     assert stale() == [

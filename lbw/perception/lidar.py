@@ -1,6 +1,9 @@
 """A 360-degree LiDAR-like ray caster from any vehicle, against buildings, light poles, vehicles
-and pedestrians (the world's pymunk space, default bounding-box tree: exact for the kinematic
-shapes; ``use_spatial_hash`` was measured to miss them).
+and pedestrians: the shapes of the world's collision space, at the agents' poses now.
+
+:func:`scan` casts all rays in one compiled pass (:mod:`lbw.perception._ray_kernel`, Chipmunk's
+own hit tests); :func:`scan_pymunk` asks pymunk once per ray (``segment_query_first`` in the
+default bounding-box tree) and is the reference it is tested against (benchmarks/lidar_speed.py).
 
 The scan's end points, in ray order, outline the visibility region: the polygon the rays sweep,
 in world coordinates (DESIGN.md: the visibility map is always computed by ray casting from the
@@ -10,11 +13,14 @@ ego, in the world).
 from __future__ import annotations
 
 import enum
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
 import pymunk
 
+from lbw.perception._ray_kernel import cast_scene, outline_normals
+from lbw.sim.collision_space import POLE_RADIUS, CollisionSpace
 from lbw.sim.world import World
 
 SENSOR_CATEGORY = 0b001  # queries see what a vehicle collides with
@@ -56,12 +62,97 @@ class LidarScan:
         return {int(i): int(c) for i, c in zip(ids, counts, strict=True)}
 
 
-def scan(world: World, vehicle: int = 0, config: LidarConfig | None = None) -> LidarScan:
-    """Cast the rays from the box centre of ``vehicle`` (its own box excluded)."""
-    cfg = config or LidarConfig()
+@dataclass(frozen=True)
+class _Statics:
+    """A collision space's buildings (convex pieces, padded) and light poles, as the kernel reads
+    them."""
+
+    verts: np.ndarray  # (M, V, 2) counter-clockwise
+    normals: np.ndarray  # (M, V, 2) Chipmunk's plane normals
+    counts: np.ndarray  # (M,)
+    bounds: np.ndarray  # (M, 3) x, y, radius of a circle around each piece
+    index: np.ndarray  # (M,) the static index of each piece
+    poles: np.ndarray  # (C, 3) x, y, radius
+    pole_index: np.ndarray  # (C,)
+
+
+_STATICS: weakref.WeakKeyDictionary[CollisionSpace, _Statics] = weakref.WeakKeyDictionary()
+
+
+def _counter_clockwise(piece: np.ndarray) -> np.ndarray:
+    x, y = piece[:, 0], piece[:, 1]
+    area = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    return piece if area > 0 else piece[::-1]
+
+
+def _statics(space: CollisionSpace) -> _Statics:
+    if (found := _STATICS.get(space)) is not None:
+        return found
+    pieces = [_counter_clockwise(p) for p, _ in space.static_pieces]
+    width = max((len(p) for p in pieces), default=3)
+    verts = np.zeros((len(pieces), width, 2))
+    bounds = np.zeros((len(pieces), 3))
+    for m, p in enumerate(pieces):
+        verts[m, : len(p)] = p
+        centre = p.mean(0)
+        bounds[m] = (*centre, np.linalg.norm(p - centre, axis=1).max())
+    poles = np.array([(*xy, POLE_RADIUS) for xy, _ in space.poles]).reshape(-1, 3)
+    counts = np.array([len(p) for p in pieces], np.int64)
+    found = _Statics(
+        verts,
+        outline_normals(verts, counts),
+        counts,
+        bounds,
+        np.array([k for _, k in space.static_pieces], np.int64),
+        poles,
+        np.array([k for _, k in space.poles], np.int64),
+    )
+    _STATICS[space] = found
+    return found
+
+
+def _rays(world: World, vehicle: int, cfg: LidarConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     origin = world.pose[vehicle, :2].copy()
     angles = world.pose[vehicle, 2] + np.arange(cfg.rays) * (2 * np.pi / cfg.rays)
     ends = origin + cfg.max_range * np.stack([np.cos(angles), np.sin(angles)], -1)
+    return origin, angles, ends
+
+
+def scan(world: World, vehicle: int = 0, config: LidarConfig | None = None) -> LidarScan:
+    """Cast the rays from the box centre of ``vehicle`` (its own box excluded), in one compiled
+    pass over the shapes in range."""
+    cfg = config or LidarConfig()
+    origin = world.pose[vehicle, :2].copy()
+    angles = world.pose[vehicle, 2] + np.arange(cfg.rays) * (2 * np.pi / cfg.rays)
+    space = world.collisions
+    statics = _statics(space)
+    length, width = space.vehicle_size
+    alpha, kind, index = cast_scene(
+        origin,
+        angles,
+        cfg.max_range,
+        statics.verts,
+        statics.normals,
+        statics.counts,
+        statics.bounds,
+        statics.index,
+        statics.poles,
+        statics.pole_index,
+        world.pose,
+        vehicle,
+        length,
+        width,
+        world.peds.xy[: space.pedestrians],
+        space.pedestrian_radius,
+    )
+    return LidarScan(origin, angles, alpha * cfg.max_range, kind, index, cfg.max_range)
+
+
+def scan_pymunk(world: World, vehicle: int = 0, config: LidarConfig | None = None) -> LidarScan:
+    """:func:`scan`, one pymunk ``segment_query_first`` per ray in the world's space: the
+    reference (and the bodies' poses of the last sync)."""
+    cfg = config or LidarConfig()
+    origin, angles, ends = _rays(world, vehicle, cfg)
     query = pymunk.ShapeFilter(
         group=vehicle + 1, categories=SENSOR_CATEGORY, mask=pymunk.ShapeFilter.ALL_MASKS()
     )

@@ -17,6 +17,7 @@ from lbw.sim.vehicles import VehicleParams
 from lbw.sim.world_types import Event, EventType
 
 CT_VEHICLE, CT_PEDESTRIAN, CT_STATIC = 1, 2, 3
+POLE_RADIUS = 0.3  # [m] a traffic light's pole
 
 
 def convex_pieces(polygon: np.ndarray) -> list[np.ndarray]:
@@ -37,6 +38,10 @@ class CollisionSpace:
         self, town: Town, vehicles: int, pedestrians: int, vp: VehicleParams, pedestrian_radius: float
     ):
         self.vehicles, self.pedestrians = vehicles, pedestrians
+        self.vehicle_size = (vp.length, vp.width)
+        self.pedestrian_radius = pedestrian_radius
+        self.static_pieces: list[tuple[np.ndarray, int]] = []  # (convex outline, static index)
+        self.poles: list[tuple[np.ndarray, int]] = []  # (light pole centre, static index)
         self._pending: list[Event] = []  # events of the step being taken
         self._step_count = 0  # its number
         space = pymunk.Space()  # default bounding-box tree (exact for kinematic shapes)
@@ -71,13 +76,15 @@ class CollisionSpace:
                 shape.filter = pymunk.ShapeFilter(categories=0b100, mask=0b001)
                 space.add(shape)
                 self.shape_owner[shape] = (CT_STATIC, k)
+                self.static_pieces.append((np.asarray(piece, np.float64), k))
         for g in town.light_groups:
-            shape = pymunk.Circle(space.static_body, 0.3, tuple(g.position))
+            shape = pymunk.Circle(space.static_body, POLE_RADIUS, tuple(g.position))
             shape.sensor = True
             shape.collision_type = CT_STATIC
             shape.filter = pymunk.ShapeFilter(categories=0b100, mask=0b001)
             space.add(shape)
             self.shape_owner[shape] = (CT_STATIC, len(town.buildings) + g.id)
+            self.poles.append((np.asarray(g.position, np.float64), len(town.buildings) + g.id))
         space.on_collision(CT_VEHICLE, None, begin=self._on_contact, separate=self._on_separate)
         # body order as the batch API iterates it
         buf = pmb.Buffer()

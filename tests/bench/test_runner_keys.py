@@ -15,6 +15,8 @@ from lbw.control.pid import ControllerConfig
 
 # -- the folder key -----------------------------------------------------------------------------
 
+SALT = f"bench-v{CODE_VERSIONS['episode']}"  # the episode code's version names the folder
+
 
 def _identity(model: str, **kw) -> dict:
     return {"model": model, "suite": "nc-regular", "town": "Town02", "seed": 0, "max_seconds": None, **kw}
@@ -22,17 +24,17 @@ def _identity(model: str, **kw) -> dict:
 
 def test_the_bench_key_of_the_expert_names_suite_town_seed_and_time_limit() -> None:
     base = BenchConfig("expert", "nc-regular")
-    assert base.key() == config_hash(_identity("expert"), salt="bench-v3")
+    assert base.key() == config_hash(_identity("expert"), salt=SALT)
     assert BenchConfig("expert", "nc-regular", town="Town02", episodes=7).key() == base.key()
     assert BenchConfig("expert", "nc-regular", town="Town01", seed=3, max_seconds=4).key() == config_hash(
-        _identity("expert", town="Town01", seed=3, max_seconds=4.0), salt="bench-v3"
+        _identity("expert", town="Town01", seed=3, max_seconds=4.0), salt=SALT
     )
     assert (
         BenchConfig("expert", "nc-regular", max_seconds=4).key()
         == BenchConfig("expert", "nc-regular", max_seconds=4.0).key()
     )  # 4 s is 4.0 s
     assert BenchConfig("expert", "nc-dense").key() == config_hash(
-        {**_identity("expert"), "suite": "nc-dense"}, salt="bench-v3"
+        {**_identity("expert"), "suite": "nc-dense"}, salt=SALT
     )
 
 
@@ -43,30 +45,32 @@ def test_the_bench_key_of_a_model_names_its_content_and_the_controller(tmp_path,
     (folder / "model.pt").write_bytes(b"abc")
     copy = tmp_path / "copy.pt"
     copy.write_bytes(b"abc")
-    expected = config_hash(
-        _identity("ba7816bf8f01cfea", controller=controller), salt="bench-v3"
-    )  # sha256("abc")
+    expected = config_hash(_identity("ba7816bf8f01cfea", controller=controller), salt=SALT)  # sha256("abc")
     assert BenchConfig(str(folder), "nc-regular").key() == expected
     assert BenchConfig(str(folder / "model.pt"), "nc-regular").key() == expected
     assert BenchConfig(str(copy), "nc-regular").key() == expected  # a copied model keeps its results
     copy.write_bytes(b"abd")
     other = hashlib.sha256(b"abd").hexdigest()[:16]
     assert BenchConfig(str(copy), "nc-regular").key() == config_hash(
-        _identity(other, controller=controller), salt="bench-v3"
+        _identity(other, controller=controller), salt=SALT
     )
     assert BenchConfig("oracle", "nc-regular").key() == config_hash(
-        _identity("oracle", controller=controller), salt="bench-v3"
+        _identity("oracle", controller=controller), salt=SALT
     )
     tuned = ControllerConfig(lookahead_min=4.0)  # a bench with another controller is another bench
     assert BenchConfig("oracle", "nc-regular", controller=tuned).key() == config_hash(
-        _identity("oracle", controller=config_dict(tuned)), salt="bench-v3"
+        _identity("oracle", controller=config_dict(tuned)), salt=SALT
     )
     assert (
         BenchConfig("oracle", "nc-regular", controller=ControllerConfig()).key()
         == BenchConfig("oracle", "nc-regular").key()
     )
-    monkeypatch.setitem(CODE_VERSIONS, "episode", 4)  # another episode code: another folder
-    assert BenchConfig("expert", "nc-regular").key() == config_hash(_identity("expert"), salt="bench-v4")
+    monkeypatch.setitem(
+        CODE_VERSIONS, "episode", CODE_VERSIONS["episode"] + 1
+    )  # another code: another folder
+    assert BenchConfig("expert", "nc-regular").key() == config_hash(
+        _identity("expert"), salt=f"bench-v{CODE_VERSIONS['episode']}"
+    )
 
 
 def test_a_missing_model_is_named() -> None:

@@ -6,12 +6,10 @@ import math
 
 import numpy as np
 import pytest
-import torch
+from untrained import untrained_agent
 
 from lbw.bench.episode import EpisodeRun, Outcome, run_episode, run_episodes
 from lbw.bench.suites import EpisodeSpec
-from lbw.bev.render import BevConfig
-from lbw.control.agent import LearnedAgent
 from lbw.control.pid import (
     ControllerConfig,
     Lateral,
@@ -26,8 +24,6 @@ from lbw.control.pid import (
     target_speed,
 )
 from lbw.control.policy import ExpertPolicy, OraclePolicy, RouteFollower, oracle_waypoints
-from lbw.model.checkpoint import Checkpoint
-from lbw.model.waypoint_net import ModelConfig, WaypointNet
 from lbw.sim.expert import ExpertConfig, planned_distances
 from lbw.sim.routes_table import RouteTable
 from lbw.sim.town import Movement, load_town
@@ -192,16 +188,9 @@ def test_expert_speed_plan_closed_forms() -> None:
         planned_distances(table, 0, limit, 1e18, 0.0, np.array([0.55, 0.5]), limit, vp, cfg)
 
 
-def _untrained_agent() -> LearnedAgent:
-    torch.manual_seed(0)
-    bev = BevConfig()
-    model = WaypointNet(ModelConfig.for_bev(bev)).eval()
-    return LearnedAgent(Checkpoint(model, model.config, bev, {"variant": "test"}))
-
-
 def test_learned_agent_batches_episodes_and_is_deterministic() -> None:
     specs = [EpisodeSpec("nc-regular", "Town02", r, 0) for r in (0, 1, 2)]
-    agent = _untrained_agent()
+    agent = untrained_agent()
     batched = run_episodes(specs, agent, batch=3, max_seconds=3.0)
     single = [run_episode(s, agent, max_seconds=3.0) for s in specs]
     assert [r.to_json() for r in batched] == [r.to_json() for r in single]
@@ -213,7 +202,7 @@ def test_learned_agent_batches_episodes_and_is_deterministic() -> None:
 def test_learned_agent_sees_only_its_perception() -> None:
     """The BEV the agent renders holds the vehicles its LiDAR detected, and its visibility plane
     is not all ones in traffic."""
-    agent = _untrained_agent()
+    agent = untrained_agent()
     run = EpisodeRun(EpisodeSpec("nc-dense", "Town02", 3, 0))
     state = agent.start(run.world, run.seed)
     for _ in range(5):

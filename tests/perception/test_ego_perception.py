@@ -47,6 +47,6 @@ def test_the_agent_perceives_as_its_training_data_was_perceived() -> None:
 
 
 def test_a_checkpoint_without_a_perception_record_perceives_by_default() -> None:
-    from test_control import _untrained_agent
+    from untrained import untrained_agent
 
-    assert _untrained_agent().perception == EgoPerception()
+    assert untrained_agent().perception == EgoPerception()

@@ -64,3 +64,41 @@ def test_car_behind_a_building_is_not_hit() -> None:
     # occlusion is symmetric: the hidden car does not see the first one either
     s_back = scan(w, 1, LidarConfig(rays=720, max_range=40.0))
     assert 0 not in s_back.hits_per_object(HitKind.VEHICLE)
+
+
+def test_the_compiled_scan_hits_what_pymunk_hits() -> None:
+    """Both casters on many scenes (every town, dense traffic and crowds, the ego and random
+    vehicles): the same ranges within 1e-6 m, the same object except at exact ties (two touching
+    buildings)."""
+    from lbw.perception.lidar import scan_pymunk
+    from lbw.sim.world_types import WorldConfig
+
+    rays = 0
+    for town, seed in (("Town01", 0), ("Town02", 1), ("Town03", 2)):
+        w = World(WorldConfig(town=town, traffic="dense", seed=seed))
+        rng = np.random.default_rng(seed)
+        for t in range(40):
+            w.step()
+            for v in (0, int(rng.integers(w.n))):
+                fast, slow = scan(w, v), scan_pymunk(w, v)
+                np.testing.assert_allclose(fast.ranges, slow.ranges, atol=1e-6, rtol=0)
+                tie = np.abs(fast.ranges - slow.ranges) <= 1e-9
+                other = (fast.kind != slow.kind) | (fast.index != slow.index)
+                assert not (other & ~tie).any()
+                assert set(fast.kind[other]) <= {HitKind.STATIC}, (town, t, v)  # ties: touching buildings
+                rays += len(fast.ranges)
+    assert rays == 3 * 40 * 2 * 360
+
+
+def test_a_scan_from_inside_a_shape_hits_it_at_once() -> None:
+    """As pymunk: a vehicle over the sensor's origin (a crash) blinds every ray at range 0."""
+    from lbw.perception.lidar import scan_pymunk
+
+    w = _ray_world()
+    w.pose[1] = w.pose[0] + np.array([0.5, 0.2, 0.3])
+    w.step()
+    w.pose[1] = w.pose[0] + np.array([0.5, 0.2, 0.3])
+    w.collisions.moved(1, w.pose, w.peds.xy)
+    fast, slow = scan(w, 0), scan_pymunk(w, 0)
+    np.testing.assert_allclose(fast.ranges, slow.ranges, atol=1e-6)
+    assert fast.hits_per_object(HitKind.VEHICLE) == {1: 360} and not fast.ranges.any()
