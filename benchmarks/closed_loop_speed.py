@@ -106,6 +106,10 @@ def main() -> None:
         "ms_per_step_runs": {k: [round(r["ms_per_step"], 3) for r in v] for k, v in runs.items()},
         "ratio": round(median["baseline"] / median["current"], 2),
         "same_results": runs["current"][0]["results"] == runs["baseline"][0]["results"],
+        "other_outcome": sum(
+            a["outcome"] != b["outcome"]
+            for a, b in zip(runs["current"][0]["results"], runs["baseline"][0]["results"], strict=True)
+        ),
     }
     print(json.dumps(out) if args.json else json.dumps(out, indent=1))
 
