@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lbw.geometry import polyline_lengths
-from lbw.sim.town import JunctionKind, LaneKind, Movement, Town
+from lbw.sim.town import JunctionKind, Lane, LaneKind, Movement, Town
 
 ROUTE_SPACING = 1.0  # [m] between route points
 COMMAND_LEAD = 9.0  # [m] a turn command switches on this far before the junction (LBC)
@@ -106,6 +106,12 @@ def movement_for_turn(heading_change: float) -> Movement:
     return Movement.LEFT if dh > 0 else Movement.RIGHT
 
 
+def _on_lane(lane: Lane, s: float) -> np.ndarray:
+    """``lane.position(s)`` on the centre line, without its offset arithmetic (the same values)."""
+    s = min(max(s, 0.0), lane.length)
+    return np.array([np.interp(s, lane.s, lane.points[:, 0]), np.interp(s, lane.s, lane.points[:, 1])])
+
+
 def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | None) -> Route:
     """Dense route along ``lane_ids`` from ``start_s`` on the first lane to ``end_s`` on the last
     (``None`` = its end)."""
@@ -115,7 +121,7 @@ def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | 
         s0 = start_s if k == 0 else 0.0
         s1 = (end_s if end_s is not None else lane.length) if k == len(lane_ids) - 1 else lane.length
         keep = (lane.s > s0) & (lane.s < s1)
-        pts = np.vstack([lane.position(s0), lane.points[keep], lane.position(s1)])
+        pts = np.vstack([_on_lane(lane, s0), lane.points[keep], _on_lane(lane, s1)])
         if k > 0:
             pts = pts[1:]
         pieces.append(pts)
@@ -139,16 +145,15 @@ def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | 
     command = np.zeros(n, np.int8)
     stop_group = np.full(n, -1, np.int32)
     yield_zone = np.full(n, -1, np.int32)
-    kinds = np.array([town.lanes[lid].kind for lid in lane_at])
-    junction = kinds != LaneKind.ROAD
+    lanes_on, which = np.unique(lane_at, return_inverse=True)  # a route passes a few lanes only
+    junction = np.array([town.lanes[int(lid)].kind != LaneKind.ROAD for lid in lanes_on], bool)[which]
     # stop lines / yield points: the first point of a junction passage after a road lane
-    for k in range(1, n):
-        if junction[k] and not junction[k - 1]:
-            conn = town.lanes[int(lane_at[k])]
-            if conn.light_group >= 0:
-                stop_group[k - 1] = conn.light_group
-            if conn.yield_zone >= 0:
-                yield_zone[k - 1] = conn.yield_zone
+    for k in np.nonzero(junction[1:] & ~junction[:-1])[0] + 1:
+        conn = town.lanes[int(lane_at[k])]
+        if conn.light_group >= 0:
+            stop_group[k - 1] = conn.light_group
+        if conn.yield_zone >= 0:
+            yield_zone[k - 1] = conn.yield_zone
     # commands: per junction passage, by heading change between its road lanes
     k = 0
     while k < n:
