@@ -76,7 +76,7 @@ class LearnedAgent:
         seen = perceive(world, state.rng, self.perception)
         self._renderer(world).render(world.pose[0], scene(seen, self.perception), out)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict(self, planes: np.ndarray, speed: np.ndarray, command: np.ndarray) -> np.ndarray:
         """``planes`` (N, 8, H, W) uint8, ``speed`` (N,) [m/s], ``command`` (N,) -> the commanded
         waypoints (N, K, 2) [m], computed in chunks of ``inference_batch``."""
@@ -89,9 +89,9 @@ class LearnedAgent:
         c = np.zeros(padded, np.int64)
         c[:n] = command
         out = []
+        xb = torch.empty((chunk, *planes.shape[1:]), device=self.device, memory_format=torch.channels_last)
         for i in range(0, padded, chunk):
-            xb = torch.from_numpy(x[i : i + chunk]).to(self.device).float()
-            xb = xb.contiguous(memory_format=torch.channels_last)
+            xb.copy_(torch.from_numpy(x[i : i + chunk]))  # uint8 -> float, channels last, in one pass
             vb = torch.from_numpy(v[i : i + chunk]).to(self.device)
             cb = torch.from_numpy(c[i : i + chunk]).to(self.device)
             wp = self.model(xb[:, :NUM_CHANNELS], xb[:, NUM_CHANNELS:], vb)
