@@ -148,12 +148,12 @@ def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | 
     lanes_on, which = np.unique(lane_at, return_inverse=True)  # a route passes a few lanes only
     junction = np.array([town.lanes[int(lid)].kind != LaneKind.ROAD for lid in lanes_on], bool)[which]
     # stop lines / yield points: the first point of a junction passage after a road lane
-    for k in np.nonzero(junction[1:] & ~junction[:-1])[0] + 1:
-        conn = town.lanes[int(lane_at[k])]
+    for entry in (np.nonzero(junction[1:] & ~junction[:-1])[0] + 1).tolist():
+        conn = town.lanes[int(lane_at[entry])]
         if conn.light_group >= 0:
-            stop_group[k - 1] = conn.light_group
+            stop_group[entry - 1] = conn.light_group
         if conn.yield_zone >= 0:
-            yield_zone[k - 1] = conn.yield_zone
+            yield_zone[entry - 1] = conn.yield_zone
     # commands: per junction passage, by heading change between its road lanes
     k = 0
     while k < n:
