@@ -333,10 +333,23 @@ class Health(SQLModel):
 # --- request bodies ---------------------------------------------------------------------------
 
 
+def _exactly_one_source(schema: dict[str, Any]) -> None:
+    """The schema says what the model accepts: ``spec`` (an object) or ``preset`` (a name), exactly
+    one of them, neither as null."""
+    props = schema["properties"]
+    for name in ("spec", "preset"):
+        variants = [v for v in props[name].pop("anyOf", []) if v.get("type") != "null"]
+        props[name].pop("default", None)
+        if len(variants) == 1:
+            props[name].update(variants[0])
+    props["preset"]["enum"] = list(PRESETS)
+    schema["oneOf"] = [{"required": ["spec"]}, {"required": ["preset"]}]
+
+
 class AblationCreate(BaseModel):
     """``POST /api/ablations``: a spec, or the name of a preset (``quick``, ``paper``)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_exactly_one_source)
 
     spec: AblationSpec | None = None
     preset: str | None = None
@@ -358,6 +371,17 @@ class AblationCreate(BaseModel):
         if v is not None and v.town not in installed:
             raise ValueError(f"town: over the API a town is an installed town's name: {', '.join(installed)}")
         return v
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_nulls(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            for name in ("spec", "preset"):
+                if name in data and data[name] is None:
+                    raise ValueError(
+                        f"{name}: leave it out instead of null (give exactly one of spec or preset)"
+                    )
+        return data
 
     @model_validator(mode="after")
     def _one_source(self) -> AblationCreate:

@@ -7,6 +7,7 @@ from sqlmodel import Session, col, select
 
 from backend import crud
 from backend.api.deps import IdPath, Limit, Offset, SessionDep, SettingsDep, TokenDep, WriteSessionDep
+from backend.api.responses import errors
 from backend.models import Ablation, AblationCreate, AblationPublic, Job
 
 router = APIRouter(prefix="/ablations", tags=["ablations"])
@@ -20,7 +21,7 @@ def _public(session: Session, ablation: Ablation) -> AblationPublic:
     return AblationPublic.model_validate(ablation, update={"job": parent, "jobs": steps})
 
 
-@router.post("", status_code=status.HTTP_202_ACCEPTED, dependencies=[TokenDep])
+@router.post("", status_code=status.HTTP_202_ACCEPTED, dependencies=[TokenDep], responses=errors(401, 413))
 def create_ablation(body: AblationCreate, session: WriteSessionDep, settings: SettingsDep) -> AblationPublic:
     """Queue an ablation: its steps become jobs (steps that already succeeded are not rerun); the
     ablation's own job finishes when they do, with the paper's tables as its result."""
@@ -43,6 +44,6 @@ def list_ablations(session: SessionDep, limit: Limit = 50, offset: Offset = 0) -
     return [_public(session, a) for a in rows]
 
 
-@router.get("/{ablation_id}")
+@router.get("/{ablation_id}", responses=errors(404))
 def get_ablation(ablation_id: IdPath, session: SessionDep) -> AblationPublic:
     return _public(session, crud.get_ablation(session, ablation_id))

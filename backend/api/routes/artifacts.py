@@ -8,6 +8,7 @@ from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
 from backend.api.deps import SettingsDep
+from backend.api.responses import errors
 from backend.errors import NotFound
 
 router = APIRouter(prefix="/artifacts", tags=["artifacts"])
@@ -30,6 +31,6 @@ def confined(root: Path, rel: str) -> Path:
     return path
 
 
-@router.get("/{path:path}")
+@router.get("/{path:path}", responses=errors(404))
 def download(path: str, settings: SettingsDep) -> FileResponse:
     return FileResponse(confined(settings.runs_dir, path))

@@ -17,6 +17,7 @@ from backend.api.deps import (
     WriteSessionDep,
     json_response,
 )
+from backend.api.responses import errors
 from backend.models import JobKind, JobPublic, JobsPublic, JobStatus
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -38,12 +39,12 @@ def list_jobs(
     return json_response(jobs)
 
 
-@router.get("/{job_id}")
+@router.get("/{job_id}", responses=errors(404))
 def get_job(job_id: IdPath, session: SessionDep) -> JobPublic:
     return crud.job_public(session, [queue.get(session, job_id)])[0]
 
 
-@router.get("/{job_id}/log", response_class=PlainTextResponse)
+@router.get("/{job_id}/log", response_class=PlainTextResponse, responses=errors(404))
 def get_log(
     job_id: IdPath, session: SessionDep, settings: SettingsDep, offset: Offset = 0
 ) -> PlainTextResponse:
@@ -59,7 +60,7 @@ def get_log(
     return PlainTextResponse(data.decode(errors="replace"), headers={"X-Log-Size": str(offset + len(data))})
 
 
-@router.post("/{job_id}/cancel", dependencies=[TokenDep])
+@router.post("/{job_id}/cancel", dependencies=[TokenDep], responses=errors(401, 404, 409, 413))
 def cancel_job(job_id: IdPath, session: WriteSessionDep) -> JobPublic:
     """Cancel a job: a queued one at once; a running one's process is killed by its worker within
     a heartbeat, and then it says ``cancelled``. An ablation cancels its unfinished steps."""

@@ -9,6 +9,7 @@ from pydantic import Field
 
 from backend import crud
 from backend.api.deps import SQL_INT_MAX, IdPath, IdQuery, SessionDep, json_response
+from backend.api.responses import errors
 from backend.db import get_row
 from backend.errors import InvalidRequest
 from backend.models import BenchResult, BenchResultPublic, ResultsPublic
@@ -28,6 +29,10 @@ def _beta(value: str | None) -> tuple[float | None, bool]:
         raise InvalidRequest("refurbish", f"expected a number or 'none', got {value!r}") from None
 
 
+# what the schema lets through is what _beta reads: "none" / "null" in any case, or a number >= 0
+BETA_PATTERN = r"^([Nn][Oo][Nn][Ee]|[Nn][Uu][Ll][Ll]|[0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?)$"
+
+
 @router.get("", response_model=ResultsPublic)
 def results_table(
     session: SessionDep,
@@ -35,7 +40,12 @@ def results_table(
     budget: float | None = None,
     seed: Annotated[int | None, Query(ge=-SQL_INT_MAX, le=SQL_INT_MAX)] = None,
     suite: str | None = None,
-    refurbish: str | None = None,
+    refurbish: Annotated[
+        str | None,
+        Query(
+            pattern=BETA_PATTERN, description="a beta (0..1), or 'none' for the rows without refurbishment"
+        ),
+    ] = None,
     wp_noise: float | None = None,
     table: str | None = None,
     ablation: IdQuery = None,
@@ -65,6 +75,6 @@ def results_table(
     return json_response(crud.results_table(session, filters))
 
 
-@router.get("/{result_id}")
+@router.get("/{result_id}", responses=errors(404))
 def get_result(result_id: IdPath, session: SessionDep) -> BenchResultPublic:
     return BenchResultPublic.model_validate(get_row(session, BenchResult, result_id, "result"))

@@ -9,6 +9,7 @@ from fastapi.responses import FileResponse
 
 from backend import thumbnails
 from backend.api.deps import IdPath, SessionDep, SettingsDep
+from backend.api.responses import errors
 from backend.db import get_row
 from backend.errors import NotFound
 from backend.models import Episode
@@ -16,7 +17,7 @@ from backend.models import Episode
 router = APIRouter(prefix="/episodes", tags=["episodes"])
 
 
-@router.get("/{episode_id}/thumbnail", response_class=FileResponse)
+@router.get("/{episode_id}/thumbnail", response_class=FileResponse, responses=errors(404))
 def episode_thumbnail(episode_id: IdPath, session: SessionDep, settings: SettingsDep) -> FileResponse:
     """404 when the episode has no recording (or its file is gone)."""
     episode = get_row(session, Episode, episode_id, "episode")
