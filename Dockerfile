@@ -9,4 +9,5 @@ WORKDIR /app
 COPY . .
 RUN pip install -c constraints.txt ".${EXTRAS:+[$EXTRAS]}"
 EXPOSE 8000
+# binds every interface of the container, so it needs LBW_API_TOKEN: docker run -e LBW_API_TOKEN=<secret> ...
 CMD ["lbw", "serve", "--host", "0.0.0.0"]

@@ -1,7 +1,10 @@
 # The service as containers: the API, the workers, and optionally a Ray head, sharing ./runs
 # (artifacts, logs and the SQLite file). Untested here (no Docker engine on the development
-# machines); see docs/service.md. `docker compose up` runs api + worker; with Ray:
-#   LBW_EXECUTOR=ray LBW_RAY_ADDRESS=ray-head:6379 docker compose --profile ray up
+# machines); see docs/service.md. `LBW_API_TOKEN=<a secret> docker compose up` runs api + worker
+# (the API binds every interface of its container, so `lbw serve` needs the token; compose says
+# so and stops when it is unset); with Ray:
+#   LBW_API_TOKEN=<a secret> LBW_EXECUTOR=ray LBW_RAY_ADDRESS=ray-head:6379 docker compose --profile ray up
+# Ray has no authentication: its port is never published here; keep it so.
 x-lbw: &lbw
   build:
     context: .
@@ -12,7 +15,7 @@ x-lbw: &lbw
     - ./runs:/app/runs
   environment: &env
     LBW_RUNS_DIR: /app/runs
-    LBW_API_TOKEN: ${LBW_API_TOKEN:-}
+    LBW_API_TOKEN: ${LBW_API_TOKEN:?set LBW_API_TOKEN to a secret of your choice; the API refuses to bind 0.0.0.0 without it}
     LBW_EXECUTOR: ${LBW_EXECUTOR:-local}
     LBW_RAY_ADDRESS: ${LBW_RAY_ADDRESS:-}
 

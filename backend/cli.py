@@ -19,6 +19,13 @@ def serve_cmd(
         bool | None,
         typer.Option("--access-log/--no-access-log", help="Log every request (default off, LBW_ACCESS_LOG)"),
     ] = None,
+    insecure: Annotated[
+        bool,
+        typer.Option(
+            "--insecure",
+            help="Bind a non-loopback --host without LBW_API_TOKEN (anyone who reaches it may use it)",
+        ),
+    ] = False,
 ) -> None:
     """The service: REST API (OpenAPI at /docs), job workers and the dashboard, until Ctrl-C."""
     if workers is not None and workers < 0:
@@ -27,4 +34,4 @@ def serve_cmd(
     # the service (FastAPI, SQLModel, workers) is loaded only when the command runs
     from backend.main import serve
 
-    serve(host=host, port=port, workers=workers, access_log=access_log)
+    serve(host=host, port=port, workers=workers, access_log=access_log, insecure=insecure or None)

@@ -25,11 +25,13 @@ from starlette.concurrency import run_in_threadpool
 
 import lbw
 from backend.api.main import api_router
+from backend.api.responses import errors
 from backend.body_limit import BodyLimit
 from backend.core.config import Settings, get_settings
 from backend.db import init_db, make_engine
 from backend.errors import Conflict, ExecutorError, InvalidRequest, NotFound
 from backend.read_cache import ReadCache, sqlite_file
+from backend.trusted_hosts import TrustedHosts
 from backend.worker import WorkerPool
 
 log = logging.getLogger(__name__)
@@ -80,10 +82,13 @@ def create_app(
         version=lbw.__version__,
         lifespan=lifespan,
         description="Learning by Watching ablations as jobs: collect, train, bench; results and episodes.",
+        responses=errors(400),  # any route, for a Host the service does not answer to
     )
     app.include_router(api_router, prefix="/api")
     _add_error_handlers(app)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    if settings.trusted_hosts is not None:  # lbw serve always sets them (Settings.served_hosts)
+        app.add_middleware(TrustedHosts, allowed=settings.trusted_hosts)
     if engine is None:  # tests that pass an in-memory engine read uncached
         app.add_middleware(ReadCache, database=sqlite_file(settings.database_url))
     if (WEB_DIR / "index.html").is_file():
@@ -145,14 +150,21 @@ def serve(
     port: int | None = None,
     workers: int | None = None,
     access_log: bool | None = None,
+    insecure: bool | None = None,
 ) -> None:
     """Run the API, the workers and the dashboard until interrupted (``lbw serve``)."""
     import uvicorn
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    given = {"host": host, "port": port, "workers": workers, "access_log": access_log}
+    given = {"host": host, "port": port, "workers": workers, "access_log": access_log, "insecure": insecure}
     update: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     settings = Settings(**update) if update else get_settings()
+    if not settings.loopback() and settings.token() is None and not settings.insecure:
+        raise SystemExit(
+            f"error: --host {settings.host} lets other machines reach the service, and LBW_API_TOKEN is "
+            "not set: set it (the routes that change anything then need it) or pass --insecure"
+        )
+    settings = settings.model_copy(update={"trusted_hosts": settings.served_hosts()})
     if problem := _bind_problem(settings.host, settings.port):  # before workers start on the database
         raise SystemExit(f"error: {problem}")
     log.info("dashboard and API at http://%s:%s (OpenAPI at /docs)", settings.host, settings.port)

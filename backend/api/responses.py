@@ -15,6 +15,7 @@ class ErrorMessage(BaseModel):
 
 
 _WHY = {
+    400: "The Host header is not a name this service answers to (LBW_TRUSTED_HOSTS).",
     401: "The API token is missing or wrong (the service runs with LBW_API_TOKEN set).",
     404: "Nothing by that id or path.",
     409: "The row's current state does not allow it (e.g. cancelling a finished job).",

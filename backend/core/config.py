@@ -45,9 +45,22 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(1_000_000, ge=1)
     """The largest request body accepted [bytes]; a larger one gets a 413 at once (a spec of the
     paper preset is about 1 kB)."""
+    trusted_hosts: list[str] | None = None
+    """The Host names the service answers to (``LBW_TRUSTED_HOSTS``, comma-separated; ``*.x.org``
+    for subdomains, ``*`` for any). ``lbw serve`` fills in the bind address and the loopback
+    names when unset (any host when it binds every interface: the token guards it then)."""
+    insecure: bool = False
+    """Let ``lbw serve`` bind an address other than loopback without ``LBW_API_TOKEN``."""
     max_ablation_steps: int = Field(5_000, ge=1)
     """The most steps one submitted ablation may expand into (the paper preset has 233): a larger
     one is refused with a 422 that says its count."""
+
+    @field_validator("trusted_hosts", mode="before")
+    @classmethod
+    def _comma_separated(cls, v: object) -> object:
+        if isinstance(v, str) and not v.lstrip().startswith("["):
+            return [h.strip() for h in v.split(",") if h.strip()]
+        return v
 
     @field_validator("ray_address", mode="before")
     @classmethod
@@ -65,6 +78,25 @@ class Settings(BaseSettings):
     @property
     def logs_dir(self) -> Path:
         return self.runs_dir / "logs"
+
+    def served_hosts(self) -> list[str]:
+        """``trusted_hosts``, or the defaults of ``lbw serve``: the bind address and loopback."""
+        if self.trusted_hosts is not None:
+            return self.trusted_hosts
+        if self.host in ("0.0.0.0", "::", ""):
+            return ["*"]
+        return sorted({self.host, "localhost", "127.0.0.1", "::1"})
+
+    def loopback(self) -> bool:
+        """Whether the service binds a loopback address only."""
+        import ipaddress
+
+        if self.host == "localhost":
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:
+            return False
 
     def token(self) -> str | None:
         """The API token, or ``None`` when unset or empty (compose passes empty variables)."""

@@ -21,7 +21,10 @@ HUGE = b'{"spec": {"seeds": [' + b"0, " * 700_000 + b"0]}}"  # 2 MB, over the 1 
 @pytest.fixture
 def client(tmp_path):
     engine = make_engine("sqlite://")
-    app = create_app(Settings(runs_dir=tmp_path / "runs", workers=0, api_token="s3cret"), engine=engine)
+    settings = Settings(
+        runs_dir=tmp_path / "runs", workers=0, api_token="s3cret", trusted_hosts=["testserver"]
+    )
+    app = create_app(settings, engine=engine)
     with TestClient(app) as c:
         yield c
 
@@ -59,6 +62,11 @@ def test_every_declared_error_is_answered_and_every_answered_one_declared(client
     answer("GET", "/api/results/{result_id}", "/api/results/999", 404)
     answer("GET", "/api/artifacts/{path}", "/api/artifacts/no/such.json", 404)
     answer("GET", "/api/episodes/{episode_id}/thumbnail", "/api/episodes/999/thumbnail", 404)
+    for method, route, code in sorted(declared):
+        if code == "400":  # every route, for a Host the service does not answer to
+            url = route.replace("{path}", "x").replace("{", "").replace("}", "")
+            url = url.replace("ablation_id", "1").replace("job_id", "1").replace("result_id", "1")
+            answer(method, route, url.replace("episode_id", "1"), 400, headers={"host": "evil.example"})
     assert seen == declared
 
 
@@ -101,3 +109,46 @@ def test_an_empty_or_wordy_refurbish_filter_is_refused_by_the_schema_too(client)
     ):
         assert bool(re.fullmatch(pattern, value)) == ok, value
         assert (client.get("/api/results", params={"refurbish": value}).status_code == 200) == ok, value
+
+
+def test_a_foreign_host_header_is_refused_and_the_served_ones_pass(tmp_path) -> None:
+    from backend.trusted_hosts import host_name
+
+    assert [host_name(h) for h in ("a.org:8000", "[::1]:8000", "::1", "localhost")] == [
+        "a.org",
+        "::1",
+        "::1",
+        "localhost",
+    ]
+    settings = Settings(runs_dir=tmp_path / "runs", workers=0, trusted_hosts="localhost, *.lab.org")
+    assert settings.trusted_hosts == ["localhost", "*.lab.org"]
+    with TestClient(create_app(settings, engine=make_engine("sqlite://"))) as c:
+        for host, code in (
+            ("localhost:8000", 200),
+            ("gpu.lab.org", 200),
+            ("lab.org.evil.net", 400),
+            ("", 400),
+        ):
+            assert c.get("/api/health", headers={"host": host}).status_code == code, host
+        r = c.get("/api/jobs", headers={"host": "rebind.attacker.example"})
+        assert r.status_code == 400 and "LBW_TRUSTED_HOSTS" in r.json()["detail"]
+
+
+def test_serve_trusts_its_bind_address_and_refuses_an_open_bind_without_a_token(monkeypatch) -> None:
+    from backend import main
+
+    assert Settings(host="127.0.0.1").served_hosts() == ["127.0.0.1", "::1", "localhost"]
+    assert Settings(host="10.0.0.5").served_hosts() == ["10.0.0.5", "127.0.0.1", "::1", "localhost"]
+    assert Settings(host="0.0.0.0").served_hosts() == ["*"]  # every interface: the token guards it
+    assert Settings(host="::1").loopback() and Settings(host="localhost").loopback()
+    assert not Settings(host="0.0.0.0").loopback() and not Settings(host="lab.example").loopback()
+    monkeypatch.delenv("LBW_API_TOKEN", raising=False)
+    monkeypatch.setattr(main, "_bind_problem", lambda *a: pytest.fail("refused after the bind check"))
+    with pytest.raises(SystemExit, match="LBW_API_TOKEN is not set: set it .* or pass --insecure"):
+        main.serve(host="0.0.0.0", port=8999, workers=0)
+    monkeypatch.setattr(main, "_bind_problem", lambda *a: "stop here")  # past the token rule
+    with pytest.raises(SystemExit, match="stop here"):
+        main.serve(host="0.0.0.0", port=8999, workers=0, insecure=True)
+    monkeypatch.setenv("LBW_API_TOKEN", "t")
+    with pytest.raises(SystemExit, match="stop here"):
+        main.serve(host="0.0.0.0", port=8999, workers=0)
