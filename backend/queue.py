@@ -207,6 +207,19 @@ def release(session: Session, job_id: int, worker: str, reason: str) -> Job | No
     return job
 
 
+def retry_killed(session: Session, job_id: int, worker: str, reason: str) -> Job | None:
+    """Queue a job again whose process was killed from outside, spending its attempt (so a job
+    killed on every attempt still ends): the worker does it once, on the job's first attempt."""
+    job = _owned(session, job_id, worker)
+    if job is None:
+        return None
+    if job.cancel_requested:
+        return fail(session, job_id, worker, "cancelled", status=JobStatus.CANCELLED)
+    job.status, job.worker, job.pid, job.heartbeat = JobStatus.QUEUED, None, None, None
+    job.message = f"re-queued: {reason}"
+    return job
+
+
 def request_cancel(session: Session, job_id: int) -> Job:
     """Cancel a queued job now; ask the worker of a running one to kill it (it then says
     ``cancelled``). Finished jobs cannot be cancelled."""

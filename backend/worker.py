@@ -110,6 +110,14 @@ class Worker:
             return
         self._beat(job_id, None, pid=running.pid)
         outcome = self._watch(job, running, stop)
+        if outcome is not None and outcome.killed and job.attempts <= 1:
+            reason = f"{outcome.error} (out of memory?)"
+            with write_session(self.engine) as session:
+                again = queue.retry_killed(session, job_id, self.name, reason)
+            append_log(
+                path, f"{reason}: re-queued once" if again is not None else f"{reason} (no longer ours)"
+            )
+            return
         if outcome is not None:
             self._record(job, outcome, path)
 

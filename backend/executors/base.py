@@ -15,6 +15,7 @@ class Outcome:
     result: dict[str, Any] | None = None
     error: str | None = None
     traceback: str | None = None
+    killed: bool = False  # the job process died of SIGKILL from outside (the OOM killer, a person)
 
     @property
     def ok(self) -> bool:

@@ -60,7 +60,8 @@ class LocalRunning:
         if self._outcome is None and not self._process.is_alive():
             self._drain()  # a message sent just before exiting
             if self._outcome is None:
-                self._outcome = Outcome(error=_exit_reason(self._process.exitcode))
+                code = self._process.exitcode
+                self._outcome = Outcome(error=_exit_reason(code), killed=code == -signal.SIGKILL)
         if self._outcome is not None:
             self._process.join(KILL_WAIT_S)
         return self._outcome

@@ -200,3 +200,32 @@ def test_kill_9_of_a_worker_requeues_its_job_and_the_queue_goes_on(runs) -> None
         )
         assert again["worker"] != running["worker"]
         client.post(f"/api/jobs/{ablation['job_id']}/cancel")
+
+
+def test_a_job_process_killed_by_sigkill_is_retried_once(runs) -> None:
+    """As the kernel's OOM killer would: the first kill re-queues the job (the reason in its log),
+    the second fails it with the reason."""
+    with TestClient(_app(runs, workers=1)) as client:
+        spec = {**LONG, "expert": False, "oracle": False}
+        collect = _by_kind(client.post("/api/ablations", json={"spec": spec}).json()["jobs"], "collect")
+        first = _wait(
+            lambda: _job(client, collect["id"]),
+            lambda j: j["status"] == "running" and j["pid"],
+            90,
+            "the collect step to run",
+        )
+        os.kill(first["pid"], signal.SIGKILL)
+        second = _wait(
+            lambda: _job(client, collect["id"]),
+            lambda j: j["status"] == "running" and j["pid"] and j["pid"] != first["pid"],
+            60,
+            "the second attempt",
+        )
+        assert second["attempts"] == 2 and second["error"] is None
+        assert (
+            "killed by signal SIGKILL (out of memory?): re-queued once"
+            in client.get(f"/api/jobs/{collect['id']}/log").text
+        )
+        os.kill(second["pid"], signal.SIGKILL)
+        done = _wait(lambda: _job(client, collect["id"]), lambda j: j["status"] in FINAL, 30, "the failure")
+        assert done["status"] == "failed" and "killed by signal SIGKILL" in done["error"]
