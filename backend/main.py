@@ -174,4 +174,5 @@ def serve(
         port=settings.port,
         log_level="info",
         access_log=settings.access_log,
+        timeout_graceful_shutdown=settings.shutdown_grace_s,
     )

@@ -45,6 +45,9 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(1_000_000, ge=1)
     """The largest request body accepted [bytes]; a larger one gets a 413 at once (a spec of the
     paper preset is about 1 kB)."""
+    shutdown_grace_s: int = Field(10, ge=1, le=3600)
+    """How long a stopping service (SIGTERM, Ctrl-C) waits for requests in flight before it
+    closes them [s]; without a bound, one slow client kept it up until a second signal."""
     trusted_hosts: list[str] | None = None
     """The Host names the service answers to (``LBW_TRUSTED_HOSTS``, comma-separated; ``*.x.org``
     for subdomains, ``*`` for any). ``lbw serve`` fills in the bind address and the loopback

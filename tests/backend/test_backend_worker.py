@@ -229,3 +229,30 @@ def test_a_job_process_killed_by_sigkill_is_retried_once(runs) -> None:
         os.kill(second["pid"], signal.SIGKILL)
         done = _wait(lambda: _job(client, collect["id"]), lambda j: j["status"] in FINAL, 30, "the failure")
         assert done["status"] == "failed" and "killed by signal SIGKILL" in done["error"]
+
+
+def test_sigterm_with_a_slow_request_in_flight_stops_within_the_grace(runs) -> None:
+    """A client that sends half a body kept a stopping service up until a second signal; now the
+    service closes it after LBW_SHUTDOWN_GRACE_S."""
+    port = _free_port()
+    env = {**os.environ, "LBW_RUNS_DIR": str(runs), "LBW_WORKERS": "0", "LBW_SHUTDOWN_GRACE_S": "2"}
+    cmd = [sys.executable, "-m", "lbw.cli", "serve", "--port", str(port)]
+    service = subprocess.Popen(
+        cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    api = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
+    try:
+        _wait(lambda: _health(api), bool, 60, "the service")
+        slow = socket.create_connection(("127.0.0.1", port))
+        head = b"POST /api/ablations HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+        slow.sendall(head + b"Content-Length: 1000\r\n\r\n{")  # 1 of 1,000 bytes, then nothing
+        time.sleep(0.5)
+        start = time.monotonic()
+        service.send_signal(signal.SIGTERM)
+        service.wait(timeout=20)
+        assert time.monotonic() - start < 2 + 5  # the grace and the shutdown itself
+        slow.close()
+    finally:
+        if service.poll() is None:
+            os.killpg(service.pid, signal.SIGKILL)
+        api.close()
