@@ -194,28 +194,20 @@ def fail(
     return job
 
 
-def release(session: Session, job_id: int, worker: str, reason: str) -> Job | None:
-    """Give a job back to the queue without spending an attempt (clean shutdown)."""
+def release(
+    session: Session, job_id: int, worker: str, reason: str, *, spend_attempt: bool = False
+) -> Job | None:
+    """Give a job back to the queue: without spending its attempt (a clean shutdown), or spending
+    it (``spend_attempt``: a job process killed from outside, so a job killed on every attempt
+    still ends; the worker retries such a kill once, on the job's first attempt)."""
     job = _owned(session, job_id, worker)
     if job is None:
         return None
     if job.cancel_requested:
         return fail(session, job_id, worker, "cancelled", status=JobStatus.CANCELLED)
     job.status, job.worker, job.pid, job.heartbeat = JobStatus.QUEUED, None, None, None
-    job.attempts = max(job.attempts - 1, 0)
-    job.message = f"re-queued: {reason}"
-    return job
-
-
-def retry_killed(session: Session, job_id: int, worker: str, reason: str) -> Job | None:
-    """Queue a job again whose process was killed from outside, spending its attempt (so a job
-    killed on every attempt still ends): the worker does it once, on the job's first attempt."""
-    job = _owned(session, job_id, worker)
-    if job is None:
-        return None
-    if job.cancel_requested:
-        return fail(session, job_id, worker, "cancelled", status=JobStatus.CANCELLED)
-    job.status, job.worker, job.pid, job.heartbeat = JobStatus.QUEUED, None, None, None
+    if not spend_attempt:
+        job.attempts = max(job.attempts - 1, 0)
     job.message = f"re-queued: {reason}"
     return job
 

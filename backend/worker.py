@@ -113,7 +113,7 @@ class Worker:
         if outcome is not None and outcome.killed and job.attempts <= 1:
             reason = f"{outcome.error} (out of memory?)"
             with write_session(self.engine) as session:
-                again = queue.retry_killed(session, job_id, self.name, reason)
+                again = queue.release(session, job_id, self.name, reason, spend_attempt=True)
             append_log(
                 path, f"{reason}: re-queued once" if again is not None else f"{reason} (no longer ours)"
             )

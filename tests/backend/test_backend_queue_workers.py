@@ -196,12 +196,15 @@ def test_a_job_log_that_cannot_be_written_never_stops_the_worker(tmp_path, caplo
 def test_a_killed_job_is_queued_again_spending_its_attempt(engine) -> None:
     job = _running(engine, "w1")
     with write_session(engine) as s:
-        assert queue.retry_killed(s, job.id, "w2", "killed") is None  # not w2's job
-        assert queue.retry_killed(s, job.id, "w1", "job process killed by signal SIGKILL").id == job.id
+        assert queue.release(s, job.id, "w2", "killed", spend_attempt=True) is None  # not w2's job
+        assert (
+            queue.release(s, job.id, "w1", "job process killed by signal SIGKILL", spend_attempt=True).id
+            == job.id
+        )
     got = _get(engine, job.id)
     assert (got.status, got.worker, got.pid, got.attempts) == (JobStatus.QUEUED, None, None, 1)
     assert got.message == "re-queued: job process killed by signal SIGKILL"
     _claim(engine, "w1")
     _set(engine, job.id, cancel_requested=True)
     with write_session(engine) as s:
-        assert queue.retry_killed(s, job.id, "w1", "killed").status == JobStatus.CANCELLED
+        assert queue.release(s, job.id, "w1", "killed", spend_attempt=True).status == JobStatus.CANCELLED
