@@ -215,14 +215,17 @@ def bench_cmd(
                 raise ValueError("expected a JSON object of ControllerConfig fields")
             if model == "expert":  # even "{}": the option means nothing here
                 raise ValueError("the expert drives without the waypoint controller")
-            BenchStep(model, suite, controller=tuple(settings.items())).bench_config()
         except ValueError as exc:  # json.JSONDecodeError is one
             fail(f"--controller: {exc}")
     step = BenchStep(
         model, suite, seed=seed, episodes=len(specs), controller=tuple(settings.items()), town=town_name
     )
     try:
-        step.bench_config().model_file()  # a missing model is refused before a progress bar is drawn
+        config = step.bench_config()
+    except ValueError as exc:  # a ControllerConfig field that does not exist or is out of range
+        fail(f"--controller: {exc}")
+    try:
+        config.model_file()  # a missing model is refused before a progress bar is drawn
     except BenchError as exc:
         fail(str(exc))
     with progress_bar() as bar:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lbw.pipeline import EXPERT, ORACLE, Step, StepKind
+from lbw.pipeline import EXPERT, ORACLE, Step, StepKind, is_done
 from lbw.steps import BenchStep, CollectStep, TrainStep
 
 
@@ -133,8 +133,6 @@ def _seconds(step: Step, rates: Rates) -> float:
 def estimate(steps: list[Step], rates: Rates, workers: int) -> dict[str, Any]:
     """``{"hours": H, "parts": {...}}``: the plan's predicted wall hours on ``workers`` workers
     and, per kind of step, the steps and their CPU hours. Steps whose artifact exists count 0."""
-    from lbw.pipeline import is_done
-
     seconds = {s.key: 0.0 if is_done(s) else _seconds(s, rates) for s in steps}
     parts: dict[str, dict[str, float]] = {}
     for kind in StepKind:

@@ -111,19 +111,17 @@ def _statics(space: CollisionSpace) -> _Statics:
     return found
 
 
-def _rays(world: World, vehicle: int, cfg: LidarConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _rays(world: World, vehicle: int, cfg: LidarConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The scan's origin (the box centre) and its rays' world yaws, ray 0 along the heading."""
     origin = world.pose[vehicle, :2].copy()
-    angles = world.pose[vehicle, 2] + np.arange(cfg.rays) * (2 * np.pi / cfg.rays)
-    ends = origin + cfg.max_range * np.stack([np.cos(angles), np.sin(angles)], -1)
-    return origin, angles, ends
+    return origin, world.pose[vehicle, 2] + np.arange(cfg.rays) * (2 * np.pi / cfg.rays)
 
 
 def scan(world: World, vehicle: int = 0, config: LidarConfig | None = None) -> LidarScan:
     """Cast the rays from the box centre of ``vehicle`` (its own box excluded), in one compiled
     pass over the shapes in range."""
     cfg = config or LidarConfig()
-    origin = world.pose[vehicle, :2].copy()
-    angles = world.pose[vehicle, 2] + np.arange(cfg.rays) * (2 * np.pi / cfg.rays)
+    origin, angles = _rays(world, vehicle, cfg)
     space = world.collisions
     statics = _statics(space)
     length, width = space.vehicle_size
@@ -152,7 +150,8 @@ def scan_pymunk(world: World, vehicle: int = 0, config: LidarConfig | None = Non
     """:func:`scan`, one pymunk ``segment_query_first`` per ray in the world's space: the
     reference (and the bodies' poses of the last sync)."""
     cfg = config or LidarConfig()
-    origin, angles, ends = _rays(world, vehicle, cfg)
+    origin, angles = _rays(world, vehicle, cfg)
+    ends = origin + cfg.max_range * np.stack([np.cos(angles), np.sin(angles)], -1)
     query = pymunk.ShapeFilter(
         group=vehicle + 1, categories=SENSOR_CATEGORY, mask=pymunk.ShapeFilter.ALL_MASKS()
     )
