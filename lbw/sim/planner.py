@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lbw.geometry import polyline_lengths
-from lbw.sim.town import JunctionKind, Lane, LaneKind, Movement, Town
+from lbw.sim.town import JunctionKind, LaneKind, Movement, Town
 
 ROUTE_SPACING = 1.0  # [m] between route points
 COMMAND_LEAD = 9.0  # [m] a turn command switches on this far before the junction (LBC)
@@ -106,12 +106,6 @@ def movement_for_turn(heading_change: float) -> Movement:
     return Movement.LEFT if dh > 0 else Movement.RIGHT
 
 
-def _on_lane(lane: Lane, s: float) -> np.ndarray:
-    """``lane.position(s)`` on the centre line, without its offset arithmetic (the same values)."""
-    s = min(max(s, 0.0), lane.length)
-    return np.array([np.interp(s, lane.s, lane.points[:, 0]), np.interp(s, lane.s, lane.points[:, 1])])
-
-
 def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | None) -> Route:
     """Dense route along ``lane_ids`` from ``start_s`` on the first lane to ``end_s`` on the last
     (``None`` = its end)."""
@@ -121,7 +115,7 @@ def build_route(town: Town, lane_ids: list[int], start_s: float, end_s: float | 
         s0 = start_s if k == 0 else 0.0
         s1 = (end_s if end_s is not None else lane.length) if k == len(lane_ids) - 1 else lane.length
         keep = (lane.s > s0) & (lane.s < s1)
-        pts = np.vstack([_on_lane(lane, s0), lane.points[keep], _on_lane(lane, s1)])
+        pts = np.vstack([lane.centre(s0), lane.points[keep], lane.centre(s1)])
         if k > 0:
             pts = pts[1:]
         pieces.append(pts)

@@ -72,6 +72,12 @@ class Lane:
         r = np.asarray(r, dtype=np.float64)
         return np.stack([x - r * np.sin(yaw), y + r * np.cos(yaw)], -1)
 
+    def centre(self, s: float) -> np.ndarray:
+        """``position(s)`` of one arc length on the centre line, without the offset arithmetic: the
+        same point at a fraction of the cost (route building asks for two per lane)."""
+        s = min(max(s, 0.0), self.length)
+        return np.array([np.interp(s, self.s, self.points[:, 0]), np.interp(s, self.s, self.points[:, 1])])
+
     def heading_at(self, s: float | np.ndarray) -> np.ndarray:
         """Lane heading [rad] at arc length ``s``."""
         idx = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self._seg_yaw) - 1)

@@ -377,3 +377,11 @@ def test_road_too_short_message_names_file_and_road(tmp_path: Path) -> None:
 
 def test_town_error_is_value_error() -> None:
     assert issubclass(TownFileError, ValueError)
+
+
+def test_a_lanes_centre_point_is_its_position_on_the_centre_line() -> None:
+    from lbw.sim.town import load_town
+
+    for lane in load_town("Town03").lanes[:40]:
+        for s in (-1.0, 0.0, lane.length / 3, lane.length, lane.length + 2.0):
+            np.testing.assert_array_equal(lane.centre(s), lane.position(s))
