@@ -3,8 +3,10 @@
 # machines); see docs/service.md. `LBW_API_TOKEN=<a secret> docker compose up` runs api + worker
 # (the API binds every interface of its container, so `lbw serve` needs the token; compose says
 # so and stops when it is unset); with Ray:
-#   LBW_API_TOKEN=<a secret> LBW_EXECUTOR=ray LBW_RAY_ADDRESS=ray-head:6379 docker compose --profile ray up
-# Ray has no authentication: its port is never published here; keep it so.
+#   LBW_API_TOKEN=<a secret> RAY_AUTH_TOKEN=<another> LBW_EXECUTOR=ray LBW_RAY_ADDRESS=ray-head:6379 \
+#     docker compose --profile ray up
+# Ray (2.61+) refuses a cluster without a token; the head and the worker get the same one from
+# RAY_AUTH_TOKEN. Its port is never published here all the same; keep it so.
 x-lbw: &lbw
   build:
     context: .
@@ -18,6 +20,7 @@ x-lbw: &lbw
     LBW_API_TOKEN: ${LBW_API_TOKEN:?set LBW_API_TOKEN to a secret of your choice; the API refuses to bind 0.0.0.0 without it}
     LBW_EXECUTOR: ${LBW_EXECUTOR:-local}
     LBW_RAY_ADDRESS: ${LBW_RAY_ADDRESS:-}
+    RAY_AUTH_TOKEN: ${RAY_AUTH_TOKEN:-}
 
 services:
   api:
@@ -36,5 +39,8 @@ services:
   ray-head:
     <<: *lbw
     profiles: ["ray"]
+    environment:
+      <<: *env
+      RAY_AUTH_TOKEN: ${RAY_AUTH_TOKEN:?set RAY_AUTH_TOKEN to a secret for the Ray profile (e.g. ray get-auth-token --generate)}
     command: ["ray", "start", "--head", "--port=6379", "--num-cpus=${LBW_WORKERS:-2}", "--block"]
     shm_size: 2gb

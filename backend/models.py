@@ -85,6 +85,8 @@ class Job(JobBase, table=True):
     worker: str | None = None
     pid: int | None = None
     """The process running the job (local executor)."""
+    node: str | None = None
+    """Where the latest attempt ran: the host (local executor), or the Ray node id and host."""
     heartbeat: datetime | None = None
     cancel_requested: bool = False
     result: dict[str, Any] | None = Field(default=None, sa_type=JSON)
@@ -111,6 +113,7 @@ class JobPublic(JobBase):
     max_attempts: int
     worker: str | None
     pid: int | None
+    node: str | None = None
     heartbeat: datetime | None
     cancel_requested: bool
     result: dict[str, Any] | None

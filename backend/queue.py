@@ -146,8 +146,10 @@ def heartbeat(
     progress: float | None = None,
     message: str | None = None,
     pid: int | None = None,
+    node: str | None = None,
 ) -> Signal:
-    """Stamp a running job (and its progress); tells the worker whether to go on."""
+    """Stamp a running job (and its progress, process and node); tells the worker whether to go
+    on."""
     job = _owned(session, job_id, worker)
     if job is None:
         return Signal.LOST
@@ -159,6 +161,8 @@ def heartbeat(
         job.message = message[:500]
     if pid is not None:
         job.pid = pid
+    if node is not None:
+        job.node = node[:200]
     return Signal.CANCEL if job.cancel_requested else Signal.CONTINUE
 
 

@@ -108,10 +108,10 @@ class Worker:
             log.exception("job %s did not start", job_id)
             self._record(job, Outcome(error=f"job did not start: {type(exc).__name__}: {exc}"), path)
             return
-        self._beat(job_id, None, pid=running.pid)
+        self._beat(job_id, None, pid=running.pid, node=running.node)
         outcome = self._watch(job, running, stop)
         if outcome is not None and outcome.killed and job.attempts <= 1:
-            reason = f"{outcome.error} (out of memory?)"
+            reason = outcome.error or "the job process was killed"
             with write_session(self.engine) as session:
                 again = queue.release(session, job_id, self.name, reason, spend_attempt=True)
             append_log(
@@ -124,8 +124,13 @@ class Worker:
     def _watch(self, job: Job, running: Running, stop: threading.Event | None) -> Outcome | None:
         """Follow a running job to its outcome; ``None`` when it was given up here (lost, stopping)."""
         job_id, latest, last_beat = row_id(job), None, time.monotonic()
+        node = running.node
         while (outcome := running.outcome()) is None:
             latest = running.progress() or latest
+            if running.node != node:  # a Ray task says where it landed once it starts
+                node = running.node
+                self._beat(job_id, latest, node=node)
+                append_log(self._log_path(job_id), f"running on {node}")
             self._reap_if_due()  # a busy worker still re-queues the jobs of dead ones
             if time.monotonic() - last_beat >= self.settings.heartbeat_s:
                 last_beat = time.monotonic()
@@ -148,12 +153,18 @@ class Worker:
             time.sleep(TICK_S)
         return outcome
 
-    def _beat(self, job_id: int, latest: tuple[float, str] | None, pid: int | None = None) -> queue.Signal:
+    def _beat(
+        self,
+        job_id: int,
+        latest: tuple[float, str] | None,
+        pid: int | None = None,
+        node: str | None = None,
+    ) -> queue.Signal:
         progress, message = latest if latest is not None else (None, None)
         try:
             with write_session(self.engine) as session:
                 return queue.heartbeat(
-                    session, job_id, self.name, progress=progress, message=message, pid=pid
+                    session, job_id, self.name, progress=progress, message=message, pid=pid, node=node
                 )
         except SQLAlchemyError:
             log.exception("heartbeat of job %s failed", job_id)

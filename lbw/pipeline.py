@@ -113,8 +113,10 @@ class Step:
 # -- expansion -------------------------------------------------------------------------------------
 def expand(spec: AblationSpec) -> list[Step]:
     """The plan's steps in dependency order, each once. Town02 suites bench the Town01 models;
-    Town03 suites (Table 2) bench each variant fine-tuned on the adaptation data from its model
-    of the largest budget."""
+    Town03 suites bench each variant fine-tuned on the adaptation data from its model of the
+    largest budget (Table 2), and each noisy or refurbished model fine-tuned the same way (Table
+    3's Town03 half: the refurbished model's Town03 LbW labels are refurbished by the ego model
+    fine-tuned on the same data)."""
     steps: dict[str, Step] = {}
 
     def add(step: Step) -> str:
@@ -145,19 +147,31 @@ def expand(spec: AblationSpec) -> list[Step]:
                     spec, train, model_key, {**tags, "table": "table1" if plain else "table3"}, suite
                 )
             )
-        if town03 and plain and budget == max(spec.budgets):
+        if town03 and (budget == max(spec.budgets) or not plain):
             label = f"collect Town03 {spec.adaptation_minutes:g} min adaptation"
             adapt_key = add(Step(adapt, (), label))
-            tuned = replace(train, data=adapt, init=train, sample_budget=spec.adaptation_samples)
-            tuned_key = add(_train_step(tuned, tuple(k for k in (adapt_key, val_key, model_key) if k)))
+
+            town03_deps = tuple(k for k in (adapt_key, val_key) if k)
+            tuned_deps: tuple[str, ...] = (*town03_deps, model_key)
+            if beta is not None:  # relabelled by the ego model fine-tuned on the same Town03 data
+                tuned_ego = _adapted(base, adapt, spec)
+                tuned_deps += (add(_train_step(tuned_ego, (*town03_deps, base.key()))),)
+            tuned = _adapted(train, adapt, spec)
+            tuned_key = add(_train_step(tuned, tuned_deps))
             for suite in town03:
-                add(_model_bench(spec, tuned, tuned_key, {**tags, "table": "table2"}, suite))
+                table = "table2" if plain else "table3"
+                add(_model_bench(spec, tuned, tuned_key, {**tags, "table": table}, suite))
     for reference, wanted in ((EXPERT, spec.expert), (ORACLE, spec.oracle)):
         if wanted:
             for suite in spec.suites:
                 tags = {"variant": reference, "suite": suite, "table": reference}
                 add(Step(_bench(spec, reference, suite), (), f"bench {reference} {suite}", tags))
     return list(steps.values())
+
+
+def _adapted(model: TrainStep, adapt: CollectStep, spec: AblationSpec) -> TrainStep:
+    """``model`` fine-tuned on the Town03 adaptation data."""
+    return replace(model, data=adapt, init=model, sample_budget=spec.adaptation_samples)
 
 
 def _train_step(train: TrainStep, deps: tuple[str, ...]) -> Step:

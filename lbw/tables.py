@@ -76,6 +76,16 @@ PAPER_TABLE2 = {  # Town03 after adaptation, NC-R / NC-D / OB
     "lbw-early": {"t3-nc-regular": 60, "t3-nc-dense": 60, "t3-ob": 60},
     "lbw-late": {"t3-nc-regular": 100, "t3-nc-dense": 40, "t3-ob": 100},
 }
+PAPER_TABLE3 = {  # late fusion, 60 minutes with waypoint noise (mean, std), Town02 and Town03
+    "noisy": {
+        "nc-regular": (64, 0), "nc-dense": (32, 3), "ob": (86, 1),
+        "t3-nc-regular": (40, 0), "t3-nc-dense": (30, 1), "t3-ob": (60, 0),
+    },
+    "refurbished": {
+        "nc-regular": (80, 1), "nc-dense": (36, 0), "ob": (96, 0),
+        "t3-nc-regular": (60, 0), "t3-nc-dense": (40, 0), "t3-ob": (60, 0),
+    },
+}  # fmt: skip
 
 
 class CellKey(NamedTuple):
@@ -163,6 +173,15 @@ def summarize(sets: Iterable[SampleSet]) -> tuple[dict[str, Any], Outcomes | Non
 def table3_row(tags: Mapping[str, Any]) -> str:
     row = f"{tags['variant']} {tags['budget']:g} min, noise {tags['wp_noise'] or 0:g} m"
     return row + (f", refurbish {tags['refurbish']:g}" if tags.get("refurbish") is not None else "")
+
+
+def paper_table3(row: str) -> dict[str, tuple[int, int]]:
+    """The paper's Table 3 cells (mean, std) for one of our Table 3 rows (``table3_row``): the
+    paper's rows are late fusion on the hour of data with waypoint noise, without and with
+    refurbishment; other rows have none."""
+    if not row.startswith("lbw-late 60 min, noise ") or row.startswith("lbw-late 60 min, noise 0 m"):
+        return {}
+    return PAPER_TABLE3["refurbished" if ", refurbish " in row else "noisy"]
 
 
 def row_label(key: CellKey, detailed: bool = False) -> str:
@@ -339,6 +358,10 @@ def comparisons_markdown(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     return lines
 
 
+def _paper_mean_std(cells: Mapping[str, tuple[int, int]]) -> dict[str, str]:
+    return {s: f"{m} ± {sd}" for s, (m, sd) in cells.items()}
+
+
 def markdown(result: dict[str, Any]) -> str:
     """Table 1 (ours with the paper's beside each cell), Table 2, Table 3, the expert and oracle
     reference rows, the paired comparisons, and a note on OB suites at the ceiling."""
@@ -365,7 +388,7 @@ def markdown(result: dict[str, Any]) -> str:
         parts += _reference_rows(result, suites, repeat=len(budgets))
     for name, title in (
         ("table2", "**Table 2** (Town03 after adaptation, success % [95 % CI] / the paper's)"),
-        ("table3", "**Table 3** (waypoint noise, success % [95 % CI])"),
+        ("table3", "**Table 3** (waypoint noise, success % [95 % CI] / the paper's mean ± std)"),
     ):
         rows = result[name]
         if not rows:
@@ -376,7 +399,9 @@ def markdown(result: dict[str, Any]) -> str:
             "| row | " + " | ".join(SUITE_NAMES.get(s, s) for s in cols) + " |\n|---|" + "---|" * len(cols)
         )
         for row, cells in rows.items():
-            published = PAPER_TABLE2.get(row, {}) if name == "table2" else {}
+            published: Mapping[str, Any] = (
+                PAPER_TABLE2.get(row, {}) if name == "table2" else _paper_mean_std(paper_table3(row))
+            )
             shown = [_fmt(cells.get(s)) + (f" / {published[s]}" if s in published else "") for s in cols]
             parts.append(f"| {VARIANT_NAMES.get(row, row)} | " + " | ".join(shown) + " |")
         if name == "table2":

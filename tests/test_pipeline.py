@@ -22,6 +22,7 @@ from lbw.pipeline import (
     run_plan,
 )
 from lbw.tables import markdown, tables
+from lbw.train.bc import ego_stage_init, model_key_for
 
 TINY = {**TINY_SPEC, "variants": ["ego", "lbw"]}
 
@@ -116,6 +117,41 @@ def test_town03_suites_bench_fine_tuned_models() -> None:
     assert {s.tags["suite"] for s in t2} == {"t3-ob"} and {s.deps[0] for s in t2} == {s.key for s in tuned}
     t1 = [s for s in steps if s.kind == StepKind.BENCH and s.tags["table"] == "table1"]
     assert {s.tags["suite"] for s in t1} == {"nc-regular"} and len(t1) == 4
+
+
+def test_town03_suites_bench_the_noise_study_fine_tuned_with_its_own_refurbishing_ego(
+    tmp_path, monkeypatch
+) -> None:
+    """Table 3's Town03 half: each noisy model, refurbished or not, fine-tuned on the adaptation
+    data; the refurbished one waits for the Town03-fine-tuned ego model that its training will
+    use to relabel (the same key as Table 2's fine-tuned ego)."""
+    monkeypatch.setenv("LBW_RUNS_DIR", str(tmp_path))
+    spec = AblationSpec(
+        variants=["ego"], budgets=[60], suites=["t3-ob"], noise_study={"budget": 60, "wp_noise": 1.0}
+    )
+    steps = expand(spec)
+    by_key = {s.key: s for s in steps}
+    t3 = [s for s in steps if s.kind == StepKind.BENCH and s.tags["table"] == "table3"]
+    assert sorted(s.tags["refurbish"] is not None for s in t3) == [False, True]
+    assert {s.tags["suite"] for s in t3} == {"t3-ob"}
+    table2_ego = {s.deps[0] for s in steps if s.kind == StepKind.BENCH and s.tags["table"] == "table2"}
+    for bench in t3:
+        tuned = by_key[bench.deps[0]].config
+        assert tuned.data.town == "Town03" and tuned.init.data.town == "Town01"
+        assert (tuned.wp_noise, tuned.refurbish) == (1.0, bench.tags["refurbish"])
+        if tuned.refurbish is None:
+            continue
+        (ego_dep,) = set(by_key[bench.deps[0]].deps) & table2_ego
+        # the ego stage training will compute, from the init model's record of its ego model
+        town01_ego = next(
+            s for s in steps if s.kind == StepKind.TRAIN and s.label == "train ego 60 min seed 0"
+        )
+        meta = tuned.init.path() / "meta.json"
+        meta.parent.mkdir(parents=True)
+        meta.write_text(json.dumps({"refurbish": {"ego_model": str(town01_ego.config.path())}}))
+        cfg = tuned.train_config()
+        ego_stage = cfg.ego_stage(ego_stage_init(cfg))
+        assert model_key_for(ego_stage, tuned.data.key(), tuned.val.key()) == ego_dep
 
 
 def test_tiny_plan_runs_end_to_end_and_fills_the_tables(tmp_path, monkeypatch) -> None:

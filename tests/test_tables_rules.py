@@ -22,6 +22,7 @@ from lbw.tables import (
     comparisons,
     episode_outcomes,
     markdown,
+    paper_table3,
     row_label,
     sample_set,
     success_cell,
@@ -100,6 +101,20 @@ def test_table3_rows_are_named_in_full() -> None:
     assert table3_row({"variant": "lbw", "budget": 2.5, "wp_noise": None, "refurbish": 0.5}) == (
         "lbw 2.5 min, noise 0 m, refurbish 0.5"
     )
+
+
+def test_the_papers_table3_stands_beside_the_late_fusion_hour_with_noise_only() -> None:
+    row = {"variant": "lbw-late", "budget": 60, "wp_noise": 1.0}
+    assert paper_table3(table3_row(row))["t3-nc-dense"] == (30, 1)
+    assert paper_table3(table3_row({**row, "refurbish": 0.5}))["nc-regular"] == (80, 1)
+    assert paper_table3(table3_row({**row, "wp_noise": 0.0, "refurbish": 0.5})) == {}
+    assert paper_table3(table3_row({**row, "budget": 10})) == {}
+    assert paper_table3(table3_row({**row, "variant": "lbw"})) == {}
+    cell = {"mean": 50.0, "std": 1.0, "n": 3, "ci95": [40.0, 60.0]}
+    text = markdown(
+        {"table1": {}, "table2": {}, "table3": {table3_row({**row, "refurbish": 0.5}): {"t3-ob": cell}}}
+    )
+    assert "| lbw-late 60 min, noise 1 m, refurbish 0.5 | 50 [40, 60] (n=3) / 60 ± 0 |" in text
 
 
 def _step(kind: str, key: str, **tags: Any) -> Any:
@@ -345,7 +360,7 @@ FULL_MARKDOWN = """\
 | mine | 20 [10, 30] (n=3) | - |
 | Expert (reference) | - | 100 [100, 100] |
 
-**Table 3** (waypoint noise, success % [95 % CI])
+**Table 3** (waypoint noise, success % [95 % CI] / the paper's mean ± std)
 
 | row | NC-R | OB |
 |---|---|---|
@@ -385,7 +400,7 @@ def test_the_markdown_of_table3_alone() -> None:
         "oracle": {},
     }
     assert markdown(result) == (
-        "\n**Table 3** (waypoint noise, success % [95 % CI])\n\n"
+        "\n**Table 3** (waypoint noise, success % [95 % CI] / the paper's mean ± std)\n\n"
         "| row | NC-D |\n|---|---|\n"
         "| ego 10 min, noise 2 m | 10 [0, 20] (n=3) |\n"
     )

@@ -15,7 +15,9 @@ class Outcome:
     result: dict[str, Any] | None = None
     error: str | None = None
     traceback: str | None = None
-    killed: bool = False  # the job process died of SIGKILL from outside (the OOM killer, a person)
+    killed: bool = False
+    """The job's process died from outside, not of its own error: SIGKILL (the OOM killer, a
+    person) or, on Ray, the node or worker it ran on. Such a job is re-run once."""
 
     @property
     def ok(self) -> bool:
@@ -26,6 +28,8 @@ class Running(Protocol):
     """A job while it runs."""
 
     pid: int | None
+    node: str | None
+    """Where the job runs (a host; on Ray its node id and host), once known."""
 
     def progress(self) -> tuple[float, str] | None:
         """The latest ``(fraction, message)`` reported since the last call, if any."""

@@ -13,6 +13,7 @@ import logging
 import multiprocessing as mp
 import os
 import signal
+import socket
 import threading
 import time
 import traceback
@@ -36,6 +37,7 @@ class LocalRunning:
         self._latest: tuple[float, str] | None = None
         self._outcome: Outcome | None = None
         self.pid = process.pid
+        self.node: str | None = socket.gethostname()
 
     def _drain(self) -> None:
         try:
@@ -61,7 +63,9 @@ class LocalRunning:
             self._drain()  # a message sent just before exiting
             if self._outcome is None:
                 code = self._process.exitcode
-                self._outcome = Outcome(error=_exit_reason(code), killed=code == -signal.SIGKILL)
+                killed = code == -signal.SIGKILL
+                reason = _exit_reason(code) + (" (out of memory?)" if killed else "")
+                self._outcome = Outcome(error=reason, killed=killed)
         if self._outcome is not None:
             self._process.join(KILL_WAIT_S)
         return self._outcome

@@ -13,6 +13,7 @@ import logging
 import os
 import time
 import traceback
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -24,20 +25,39 @@ log = logging.getLogger(__name__)
 PROGRESS_EVERY_S = 0.5
 
 
+LOST_ERRORS = (
+    "WorkerCrashedError",
+    "NodeDiedError",
+    "LocalRayletDiedError",
+    "OwnerDiedError",
+    "ObjectLostError",
+    "ObjectReconstructionFailedError",
+)
+"""Ray's errors for a task whose worker process or node died under it (not of its own error): the
+job is re-run once, as a local job killed from outside is."""
+
+
 class ProgressBoard:
-    """A Ray actor holding each job's latest progress."""
+    """A Ray actor holding each job's latest progress and where its task runs."""
 
     def __init__(self) -> None:
         self._latest: dict[int, tuple[float, str]] = {}
+        self._where: dict[int, tuple[str, str]] = {}  # job id -> (the attempt's token, where)
 
     def put(self, job_id: int, fraction: float, message: str) -> None:
         self._latest[job_id] = (fraction, message)
 
-    def take(self, job_id: int) -> tuple[float, str] | None:
-        return self._latest.pop(job_id, None)
+    def started(self, job_id: int, token: str, where: str) -> None:
+        self._where[job_id] = (token, where)
+
+    def take(self, job_id: int, token: str) -> tuple[tuple[float, str] | None, str | None]:
+        """The latest progress since the last call, and where the attempt ``token`` runs (once
+        it started: an earlier attempt's node is not this one's)."""
+        started, where = self._where.get(job_id, ("", None))
+        return self._latest.pop(job_id, None), where if started == token else None
 
 
-def ray_job(job_id: int, kind: str, params: dict, board: Any, threads: int) -> dict:
+def ray_job(job_id: int, token: str, kind: str, params: dict, board: Any, threads: int) -> dict:
     """The Ray task: one pipeline step; returns ``{"result"| "error", "traceback", "log"}``."""
     buffer = io.StringIO()
     handler = logging.StreamHandler(buffer)
@@ -54,8 +74,11 @@ def ray_job(job_id: int, kind: str, params: dict, board: Any, threads: int) -> d
             board.put.remote(job_id, float(fraction), str(message))
 
     try:
+        import ray
         import torch
 
+        node = ray.get_runtime_context().get_node_id()
+        board.started.remote(job_id, token, f"ray node {node[:12]} on {os.uname().nodename}")
         torch.set_num_threads(threads)
         from lbw.steps import run_step
 
@@ -71,16 +94,19 @@ def ray_job(job_id: int, kind: str, params: dict, board: Any, threads: int) -> d
 class RayRunning:
     pid: int | None = None
 
-    def __init__(self, ray: Any, ref: Any, board: Any, job_id: int, log_path: Path) -> None:
+    def __init__(self, ray: Any, ref: Any, board: Any, job_id: int, token: str, log_path: Path) -> None:
         self._ray, self._ref, self._board = ray, ref, board
-        self._job_id, self._log_path = job_id, log_path
+        self._job_id, self._token, self._log_path = job_id, token, log_path
         self._outcome: Outcome | None = None
+        self.node: str | None = None
 
     def progress(self) -> tuple[float, str] | None:
         try:
-            return self._ray.get(self._board.take.remote(self._job_id), timeout=5)
+            latest, where = self._ray.get(self._board.take.remote(self._job_id, self._token), timeout=5)
         except Exception:  # a slow actor only delays the progress bar
             return None
+        self.node = where or self.node
+        return latest
 
     def outcome(self) -> Outcome | None:
         if self._outcome is not None:
@@ -90,8 +116,12 @@ class RayRunning:
             return None
         try:
             out = self._ray.get(self._ref)
-        except Exception as exc:  # the task's worker died, or it was cancelled
-            self._outcome = Outcome(error=f"ray task failed: {type(exc).__name__}: {exc}")
+        except Exception as exc:  # the task's worker or node died, or it was cancelled
+            lost = type(exc).__name__ in LOST_ERRORS
+            where = f" on {self.node}" if self.node else ""
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            what = "ray task lost" if lost else "ray task failed"
+            self._outcome = Outcome(error=f"{what}{where}: {type(exc).__name__}: {first}", killed=lost)
             return self._outcome
         with open(self._log_path, "a") as f:
             f.write(out.pop("log", ""))
@@ -129,14 +159,19 @@ class RayExecutor:
         log.info("ray ready in %.1f s (%s)", time.perf_counter() - started, address or "local instance")
         self._ray = ray
         self._task = ray.remote(num_cpus=1, max_retries=0)(ray_job)
-        self._board = ray.remote(num_cpus=0)(ProgressBoard).remote()
+        # the board lives on the service's own node: a worker node that dies takes no progress with it
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        here = NodeAffinitySchedulingStrategy(node_id=ray.get_runtime_context().get_node_id(), soft=False)
+        self._board = ray.remote(num_cpus=0)(ProgressBoard).options(scheduling_strategy=here).remote()
         self._threads = threads
 
     def start(self, job_id: int, kind: str, params: dict[str, Any], log_path: Path) -> RayRunning:
+        token = uuid.uuid4().hex
         ref = self._task.options(name=f"lbw-job-{job_id}").remote(
-            job_id, kind, params, self._board, self._threads
+            job_id, token, kind, params, self._board, self._threads
         )
-        return RayRunning(self._ray, ref, self._board, job_id, log_path)
+        return RayRunning(self._ray, ref, self._board, job_id, token, log_path)
 
     def close(self) -> None:
         self._ray.shutdown()

@@ -99,8 +99,6 @@ class TrainConfig:
     init: str | None = field(default=None, metadata=OMIT_DEFAULT)
 
     def __post_init__(self) -> None:
-        if self.init is not None and self.refurbish is not None:
-            raise ValueError("refurbishment trains from scratch; it cannot start from an init model")
         if self.refurbish is not None and not 0.0 <= self.refurbish <= 1.0:
             raise ValueError(f"refurbish beta must be in [0, 1], got {self.refurbish}")
         if self.refurbish is not None and self.variant == Variant.EGO:
@@ -123,10 +121,17 @@ class TrainConfig:
             bev, fusion=self.variant.fusion, speed_input=self.speed_input, speed_head=self.speed_loss > 0
         )
 
-    def ego_stage(self) -> TrainConfig:
-        """Step 1 of refurbishment: the ego-only model on the same data and seed."""
+    def ego_stage(self, init: str | None = None) -> TrainConfig:
+        """Step 1 of refurbishment: the ego-only model on the same data and seed. A fine-tuned
+        refurbished model's ego stage is fine-tuned too, from ``init``: the ego model that
+        refurbished the model it starts from (:func:`ego_stage_init`)."""
         return replace(
-            self, variant=Variant.EGO, refurbish=None, wp_noise=0.0, watched_loss=WatchedLoss.INFERRED
+            self,
+            variant=Variant.EGO,
+            refurbish=None,
+            wp_noise=0.0,
+            watched_loss=WatchedLoss.INFERRED,
+            init=init,
         )
 
 
@@ -325,6 +330,27 @@ def _initial_model(cfg: TrainConfig, bev: BevConfig) -> WaypointNet:
     return start.model
 
 
+def ego_stage_init(cfg: TrainConfig) -> str | None:
+    """Where the ego stage of ``cfg``'s refurbishment starts: nowhere when ``cfg`` trains from
+    scratch; when it fine-tunes, the ego model that refurbished its ``init`` model (Table 3 on
+    Town03: the Town01 refurbished model fine-tuned on Town03 data, its LbW labels refurbished by
+    the Town01 ego model fine-tuned on the same data). A ``ValueError`` when the init model was
+    not refurbished: it has no ego model to fine-tune."""
+    if cfg.init is None:
+        return None
+    meta_path = model_dir(cfg.init) / "meta.json"
+    try:
+        refurbished = json.loads(meta_path.read_text()).get("refurbish")
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"no model {cfg.init!r} to fine-tune from ({meta_path}: {exc})") from None
+    if not refurbished or not refurbished.get("ego_model"):
+        raise ValueError(
+            f"refurbishing while fine-tuning needs an init model that was refurbished itself "
+            f"(its ego model is fine-tuned to relabel the new data); model {cfg.init} was not"
+        )
+    return Path(refurbished["ego_model"]).name
+
+
 def _refurbish(
     cfg: TrainConfig,
     data: StoredDataset,
@@ -337,7 +363,11 @@ def _refurbish(
     LbW samples with it."""
     assert cfg.refurbish is not None
     ego = train(
-        cfg.ego_stage(), data, val=val, device=device, on_progress=lambda f, m: report(f, f"ego model: {m}")
+        cfg.ego_stage(ego_stage_init(cfg)),
+        data,
+        val=val,
+        device=device,
+        on_progress=lambda f, m: report(f, f"ego model: {m}"),
     )
     dev = resolve_device(device)
     ego_model = load_checkpoint(ego.checkpoint).model.to(dev)

@@ -155,6 +155,7 @@ def test_cancel_kills_the_running_job_process(runs) -> None:
             90,
             "the collect step to drive",
         )
+        assert running["node"] == socket.gethostname()  # where it runs, in the job row
         assert client.post(f"/api/jobs/{collect['id']}/cancel").status_code == 200
         done = _wait(lambda: _job(client, collect["id"]), lambda j: j["status"] in FINAL, 10, "cancelled")
         assert done["status"] == "cancelled" and _gone(running["pid"])

@@ -20,10 +20,6 @@ pytestmark = pytest.mark.usefixtures("one_thread")
 @pytest.mark.parametrize(
     "kw, message",
     [
-        (
-            dict(refurbish=0.5, init="abc"),
-            "refurbishment trains from scratch; it cannot start from an init model",
-        ),
         (dict(refurbish=-0.01), "refurbish beta must be in [0, 1], got -0.01"),
         (dict(refurbish=1.01), "refurbish beta must be in [0, 1], got 1.01"),
         (

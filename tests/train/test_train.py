@@ -140,8 +140,24 @@ def test_fine_tuning_starts_from_the_init_model(data) -> None:
         train(replace(FAST, init="nothing"), data)
     with pytest.raises(ValueError, match="another network"):
         train(replace(FAST, variant=Variant.LBW_LATE, init=base.path.name), data)
-    with pytest.raises(ValueError, match="cannot start from an init model"):
-        TrainConfig(refurbish=0.5, init=base.path.name)
+    with pytest.raises(
+        ValueError, match=f"needs an init model that was refurbished itself.*{base.path.name}"
+    ):
+        train(replace(FAST, refurbish=0.5, init=base.path.name), data)
+
+
+def test_a_refurbished_model_fine_tunes_with_a_fine_tuned_ego_model(data) -> None:
+    """Table 3 on Town03: the refurbished model is fine-tuned on new data whose LbW labels the
+    ego model that refurbished it, fine-tuned on the same data, relabels."""
+    cfg = replace(FAST, variant=Variant.LBW_LATE, refurbish=0.5, wp_noise=0.5, epochs=1)
+    town01 = train(cfg, data)
+    town01_ego = train(cfg.ego_stage(), data)
+    tuned_cfg = replace(cfg, init=town01.path.name, sample_budget=200)
+    tuned = train(tuned_cfg, data)
+    tuned_ego = train(replace(cfg.ego_stage(), init=town01_ego.path.name, sample_budget=200), data)
+    assert tuned_ego.reused and tuned.meta["refurbish"]["ego_model"] == str(tuned_ego.path)
+    assert tuned_ego.meta["config"]["init"] == town01_ego.path.name
+    assert tuned.meta["config"]["init"] == town01.path.name
 
 
 def test_lav_loss_is_the_best_head_for_watched_vehicles() -> None:

@@ -192,6 +192,7 @@ export async function renderJobs(root, { query }) {
           onclick: () => { state.job = d; sync(); tick(true); } }, `#${d} `)) : "–"),
         h("dt", {}, "attempts"), h("dd", {}, `${job.attempts} of ${job.max_attempts}`),
         h("dt", {}, "worker"), h("dd", {}, job.worker ? `${job.worker}${job.pid ? ` (pid ${job.pid})` : ""}` : "–"),
+        h("dt", {}, "node"), h("dd", {}, job.node || "–"),
         h("dt", {}, "created"), h("dd", {}, fmtTime(job.created_at)),
         h("dt", {}, "started"), h("dd", {}, fmtTime(job.started_at)),
         h("dt", {}, "finished"), h("dd", {}, fmtTime(job.finished_at)),
