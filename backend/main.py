@@ -30,6 +30,7 @@ from backend.body_limit import BodyLimit
 from backend.core.config import Settings, get_settings
 from backend.db import init_db, make_engine
 from backend.errors import Conflict, ExecutorError, InvalidRequest, NotFound
+from backend.read_auth import ReadAuth
 from backend.read_cache import ReadCache, sqlite_file
 from backend.trusted_hosts import TrustedHosts
 from backend.worker import WorkerPool
@@ -50,7 +51,10 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db = engine if engine is not None else make_engine(settings.database_url)
         init_db(db)
-        settings.logs_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            settings.logs_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RuntimeError(f"cannot make the job log folder {settings.logs_dir}: {exc}") from None
         app.state.settings, app.state.engine, app.state.pool = settings, db, None
         if workers and settings.workers > 0:
             app.state.pool = WorkerPool(settings)
@@ -86,11 +90,15 @@ def create_app(
     )
     app.include_router(api_router, prefix="/api")
     _add_error_handlers(app)
+    # the last added runs first: the Host check, then the token, then the read cache, so a kept
+    # answer never reaches a request that either would refuse
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
-    if settings.trusted_hosts is not None:  # lbw serve always sets them (Settings.served_hosts)
-        app.add_middleware(TrustedHosts, allowed=settings.trusted_hosts)
     if engine is None:  # tests that pass an in-memory engine read uncached
         app.add_middleware(ReadCache, database=sqlite_file(settings.database_url))
+    if (token := settings.token()) is not None:
+        app.add_middleware(ReadAuth, token=token)
+    if settings.trusted_hosts is not None:  # lbw serve always sets them (Settings.served_hosts)
+        app.add_middleware(TrustedHosts, allowed=settings.trusted_hosts)
     if (WEB_DIR / "index.html").is_file():
         app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
     return app

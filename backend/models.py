@@ -331,6 +331,8 @@ class Health(SQLModel):
     workers: int
     """Worker processes (or Ray slots) alive in this service."""
     queue: dict[str, int]
+    token_required: bool = False
+    """Whether reads and writes need the API token (LBW_API_TOKEN; ``POST /api/session``)."""
 
 
 # --- request bodies ---------------------------------------------------------------------------

@@ -118,7 +118,12 @@ def job_main(kind: str, params: dict, conn: Connection, log_path: str, parent: i
     os.setpgrp()
     os.nice(JOB_NICENESS)  # batch work yields the cores to the API's requests
     _watch_parent(parent)
-    _log_to(Path(log_path))
+    try:
+        _log_to(Path(log_path))
+    except OSError as exc:  # the job fails once with the reason, not as a process that died
+        conn.send(("error", f"cannot write the job log {log_path}: {type(exc).__name__}: {exc}", ""))
+        conn.close()
+        return
     os.environ["OMP_NUM_THREADS"] = str(threads)
     last, logged = [0.0], [-1]
     progress_log = logging.getLogger("lbw.job")

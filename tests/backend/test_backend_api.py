@@ -247,7 +247,7 @@ def test_artifacts_are_confined_to_runs(client, runs, tmp_path) -> None:
         assert "outside" not in r.text
 
 
-def test_the_token_guards_mutating_routes(engine, runs) -> None:
+def test_the_token_guards_mutating_routes(engine, runs) -> None:  # reads: the next test
     with _client(engine, runs, api_token="s3cret") as c:
         assert c.post("/api/ablations", json={"spec": TINY}).status_code == 401
         wrong = {"Authorization": "Bearer nope"}
@@ -257,8 +257,40 @@ def test_the_token_guards_mutating_routes(engine, runs) -> None:
         jid = ok.json()["jobs"][0]["id"]
         assert c.post(f"/api/jobs/{jid}/cancel").status_code == 401
         assert c.post(f"/api/jobs/{jid}/cancel", headers={"X-API-Token": "s3cret"}).status_code == 200
-        assert c.get("/api/jobs").status_code == 200 and c.get("/api/health").status_code == 200
+        assert c.get("/api/health").json()["token_required"] is True
     assert _job_count(engine) == 6  # the ablation, collect, train, bench ego, expert, oracle
+
+
+def test_with_a_token_reads_need_it_too_and_a_browser_signs_in_for_reads_only(engine, runs) -> None:
+    token = {"Authorization": "Bearer s3cret"}
+    with _client(engine, runs, api_token="s3cret") as c:
+        job = c.post("/api/ablations", json={"spec": TINY}, headers=token).json()["jobs"][0]["id"]
+        reads = ["/api/jobs", f"/api/jobs/{job}", f"/api/jobs/{job}/log", "/api/results", "/api/ablations"]
+        reads += ["/api/episodes", "/api/meta", "/api/artifacts/bench/x.json", "/api/episodes/1/thumbnail"]
+        for url in reads:
+            r = c.get(url)
+            assert r.status_code == 401 and "API token" in r.json()["detail"], url
+            assert c.get(url, headers={"Authorization": "Bearer nope"}).status_code == 401, url
+            assert c.get(url, headers=token).status_code != 401, url
+            assert c.get(url, headers={"X-API-Token": "s3cret"}).status_code != 401, url
+        assert c.get("/api/health").status_code == 200 and c.get("/openapi.json").status_code == 200
+        assert c.post("/api/session", json={"token": "nope"}).status_code == 401
+        assert "set-cookie" not in c.post("/api/session", json={"token": "nope"}).headers
+        signed = c.post("/api/session", json={"token": "s3cret"})
+        assert signed.status_code == 200 and signed.json() == {"token_required": True, "signed_in": True}
+        cookie = signed.headers["set-cookie"]
+        assert "HttpOnly" in cookie and "SameSite=strict" in cookie and "s3cret" not in cookie
+        assert c.get("/api/jobs").status_code == 200  # the cookie opens reads ...
+        assert c.post(f"/api/jobs/{job}/cancel").status_code == 401  # ... and nothing else
+        c.cookies.set("lbw_session", "forged")
+        assert c.get("/api/jobs").status_code == 401
+        c.cookies.clear()
+        c.post("/api/session", json={"token": "s3cret"})
+        assert c.delete("/api/session").json()["signed_in"] is False
+        assert c.get("/api/jobs").status_code == 401
+    with _client(engine, runs) as open_service:  # no token: nothing to sign in to
+        assert open_service.get("/api/jobs").status_code == 200
+        assert open_service.post("/api/session", json={"token": "x"}).json()["token_required"] is False
 
 
 def test_health_and_openapi(client) -> None:

@@ -146,3 +146,22 @@ def test_waiters_of_an_answer_that_is_not_kept_get_their_own(tmp_path) -> None:
 
     assert asyncio.run(burst()) == [404] * 30
     assert len(calls) >= 2  # the first computation was shared, then each waiter asked alone
+
+
+def test_a_kept_answer_reaches_no_request_that_the_token_or_the_host_check_refuses(tmp_path) -> None:
+    db = tmp_path / "lbw.db"
+    settings = Settings(
+        runs_dir=tmp_path / "runs",
+        workers=0,
+        database_url=f"sqlite:///{db}",
+        api_token="s3cret",
+        trusted_hosts=["testserver"],
+    )
+    with TestClient(create_app(settings)) as client:
+        token = {"Authorization": "Bearer s3cret"}
+        for _ in range(2):  # computed, then kept
+            assert client.get("/api/jobs", headers=token).status_code == 200
+            assert client.get("/api/results", headers=token).status_code == 200
+        assert client.get("/api/jobs").status_code == 401
+        assert client.get("/api/results").status_code == 401
+        assert client.get("/api/jobs", headers={**token, "host": "evil.example"}).status_code == 400

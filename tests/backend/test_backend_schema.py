@@ -50,24 +50,32 @@ def test_every_declared_error_is_answered_and_every_answered_one_declared(client
     ablations, cancel = "/api/ablations", "/api/jobs/{job_id}/cancel"
     answer("POST", ablations, ablations, 401, json={"spec": TINY})
     answer("POST", ablations, ablations, 413, content=HUGE, headers={**TOKEN, **JSON})
-    answer("GET", "/api/ablations/{ablation_id}", "/api/ablations/999", 404)
-    answer("GET", "/api/jobs/{job_id}", "/api/jobs/999", 404)
-    answer("GET", "/api/jobs/{job_id}/log", "/api/jobs/999/log", 404)
+    answer("GET", "/api/ablations/{ablation_id}", "/api/ablations/999", 404, headers=TOKEN)
+    answer("GET", "/api/jobs/{job_id}", "/api/jobs/999", 404, headers=TOKEN)
+    answer("GET", "/api/jobs/{job_id}/log", "/api/jobs/999/log", 404, headers=TOKEN)
     answer("POST", cancel, "/api/jobs/999/cancel", 401)
     answer("POST", cancel, "/api/jobs/999/cancel", 404, headers=TOKEN)
     job = client.post(ablations, json={"spec": TINY}, headers=TOKEN).json()["job_id"]
     assert client.post(f"/api/jobs/{job}/cancel", headers=TOKEN).status_code == 200
     answer("POST", cancel, f"/api/jobs/{job}/cancel", 409, headers=TOKEN)  # already cancelled
     answer("POST", cancel, f"/api/jobs/{job}/cancel", 413, content=HUGE, headers={**TOKEN, **JSON})
-    answer("GET", "/api/results/{result_id}", "/api/results/999", 404)
-    answer("GET", "/api/artifacts/{path}", "/api/artifacts/no/such.json", 404)
-    answer("GET", "/api/episodes/{episode_id}/thumbnail", "/api/episodes/999/thumbnail", 404)
+    answer("GET", "/api/results/{result_id}", "/api/results/999", 404, headers=TOKEN)
+    answer("GET", "/api/artifacts/{path}", "/api/artifacts/no/such.json", 404, headers=TOKEN)
+    answer("GET", "/api/episodes/{episode_id}/thumbnail", "/api/episodes/999/thumbnail", 404, headers=TOKEN)
+    answer("POST", "/api/session", "/api/session", 401, json={"token": "wrong"})
+    answer("POST", "/api/session", "/api/session", 413, content=HUGE, headers=JSON)
     for method, route, code in sorted(declared):
+        url = route.replace("{path}", "x").replace("{", "").replace("}", "")
+        url = url.replace("ablation_id", "1").replace("job_id", "1").replace("result_id", "1")
+        url = url.replace("episode_id", "1")
         if code == "400":  # every route, for a Host the service does not answer to
-            url = route.replace("{path}", "x").replace("{", "").replace("}", "")
-            url = url.replace("ablation_id", "1").replace("job_id", "1").replace("result_id", "1")
-            answer(method, route, url.replace("episode_id", "1"), 400, headers={"host": "evil.example"})
+            answer(method, route, url, 400, headers={"host": "evil.example"})
+        if code == "401" and (method, route, code) not in seen:  # every route but health's and sign-in's
+            kw = {"json": {"spec": TINY}} if method == "POST" else {}
+            answer(method, route, url, 401, **kw)
     assert seen == declared
+    open_routes = {(m, r) for m, r, _ in declared} - {(m, r) for m, r, c in declared if c == "401"}
+    assert open_routes == {("GET", "/api/health"), ("DELETE", "/api/session")}  # sign-in: a wrong token
 
 
 def test_the_body_schema_says_exactly_one_of_spec_and_preset_and_neither_null(client) -> None:
@@ -108,7 +116,8 @@ def test_an_empty_or_wordy_refurbish_filter_is_refused_by_the_schema_too(client)
         ("0.5", True),
     ):
         assert bool(re.fullmatch(pattern, value)) == ok, value
-        assert (client.get("/api/results", params={"refurbish": value}).status_code == 200) == ok, value
+        answered = client.get("/api/results", params={"refurbish": value}, headers=TOKEN)
+        assert (answered.status_code == 200) == ok, value
 
 
 def test_a_foreign_host_header_is_refused_and_the_served_ones_pass(tmp_path) -> None:

@@ -257,3 +257,22 @@ def test_sigterm_with_a_slow_request_in_flight_stops_within_the_grace(runs) -> N
         if service.poll() is None:
             os.killpg(service.pid, signal.SIGKILL)
         api.close()
+
+
+def test_a_log_folder_that_cannot_be_written_fails_the_job_once_and_the_worker_lives_on(runs) -> None:
+    """The log folder is a file here (root ignores permissions, so a read-only folder would not
+    refuse this test's writes): every write of a job's log fails."""
+    with TestClient(_app(runs, workers=1)) as client:
+        (runs / "logs").rmdir()  # made at the start; it goes bad while the service runs
+        (runs / "logs").write_text("not a folder")
+        ablation = client.post("/api/ablations", json={"spec": TINY}).json()
+        collect = _by_kind(ablation["jobs"], "collect")
+        done = _wait(lambda: _job(client, collect["id"]), lambda j: j["status"] in FINAL, 90, "the collect")
+        assert done["status"] == "failed" and done["attempts"] == 1, done
+        assert done["error"].startswith("cannot write the job log") and "logs" in done["error"], done
+        assert "heart-beating" not in done["error"]
+        assert client.get("/api/health").json()["workers"] == 1  # the worker did not die of it
+        (runs / "logs").unlink()  # the folder can be made again: the same worker runs the next one
+        again = client.post("/api/ablations", json={"spec": {**TINY, "data_seed": 5}}).json()
+        parent = _wait(lambda: _job(client, again["job_id"]), lambda j: j["status"] in FINAL, 240, "rerun")
+        assert parent["status"] == "succeeded", parent["error"]

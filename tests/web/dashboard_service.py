@@ -207,8 +207,9 @@ def _free_port() -> int:
 
 
 @contextmanager
-def serve(runs: Path, db_url: str, workers: int) -> Iterator[str]:
-    """The service (API, workers, dashboard) as ``lbw serve`` runs it, on a free loopback port."""
+def serve(runs: Path, db_url: str, workers: int, token: str | None = None) -> Iterator[str]:
+    """The service (API, workers, dashboard) as ``lbw serve`` runs it, on a free loopback port
+    (with ``token``: as ``LBW_API_TOKEN``)."""
     port = _free_port()
     env = {
         **os.environ,
@@ -220,6 +221,8 @@ def serve(runs: Path, db_url: str, workers: int) -> Iterator[str]:
         "LBW_STALE_AFTER_S": "30",
     }
     env.pop("LBW_API_TOKEN", None)
+    if token is not None:
+        env["LBW_API_TOKEN"] = token
     cmd = [sys.executable, "-m", "uvicorn", "--factory", "backend.main:create_app"]
     cmd += ["--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]
     log = open(runs / "service.log", "w")  # noqa: SIM115 (closed below)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import statistics
 import time
+import urllib.error
 import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
@@ -239,6 +240,45 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         assert not console.dashboard or all(_expected(e) for e in console.dashboard), console.dashboard
         if console.viewer:
             print("viewer console errors:", *console.viewer[:5], sep="\n  ")
+
+
+def test_a_service_with_a_token_asks_for_it_once_and_then_shows_everything(seeded: Seeded) -> None:
+    with serve(seeded.runs, seeded.url, workers=0, token="s3cret") as url, browser_page() as (page, console):
+        page.goto(f"{url}/#/results?tab=table1")
+        page.wait_for_selector("#sign-in")
+        assert page.locator("#table1").count() == 0
+        page.fill("#sign-in-token", "wrong")
+        page.click("#sign-in button[type=submit]")
+        page.wait_for_function(
+            "() => document.querySelector('#sign-in [role=status]').textContent.includes('not')"
+        )
+        shot(page, "dashboard_sign_in.png")
+        page.fill("#sign-in-token", "s3cret")
+        page.click("#sign-in button[type=submit]")
+        page.wait_for_selector("#table1 td.cell button")
+        # pictures, downloads and the viewer send no header: the read cookie opens them
+        _cell(page, "expert", None, "nc-empty").click()
+        page.click("#cell-episodes")
+        page.wait_for_selector("article.episode:has(a[download])")
+        page.wait_for_function(
+            "() => [...document.querySelectorAll('article.episode img')]"
+            ".every(i => i.complete && i.naturalWidth > 0)",
+            timeout=60_000,
+        )
+        href = page.locator("article.episode a[download]").first.get_attribute("href")
+        status = "(u) => fetch(u, {credentials: 'same-origin'}).then(r => r.status)"
+        assert page.evaluate(status, href) == 200
+        assert page.evaluate(status, "/api/viewer/?url=" + href) == 200
+        try:
+            urllib.request.urlopen(url + href)
+            raise AssertionError("an artifact was served without the token")
+        except urllib.error.HTTPError as exc:
+            assert exc.code == 401
+        page.reload()  # the token is kept: no second sign-in
+        page.wait_for_selector("article.episode")
+        assert page.locator("#sign-in").count() == 0
+        errors = [e for e in console.dashboard if "401" not in e]  # the refused first reads
+        assert not errors, errors
 
 
 def _expected(error: str) -> bool:

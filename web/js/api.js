@@ -26,6 +26,23 @@ export function token() {
   }
 }
 
+export function setToken(value) {
+  try {
+    if (value) localStorage.setItem("lbw.token", value);
+    else localStorage.removeItem("lbw.token");
+  } catch {
+    /* private mode: the token lives as long as the cookie */
+  }
+}
+
+/** Sign in with the API token: the service sets the read cookie that images, links and the
+ * viewer carry; the token is kept for the requests that change something. */
+export async function signIn(value) {
+  const state = await request("POST", "/session", { body: { token: value } });
+  setToken(value);
+  return state;
+}
+
 /** The message of an error response: FastAPI's 422 list, our {"message"}, or {"detail": "..."} */
 export function messageOf(status, body, text) {
   if (body && typeof body.message === "string") return body.message;
@@ -44,7 +61,7 @@ export async function request(method, path, { body, params, raw } = {}) {
   }
   const headers = { Accept: "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";
-  if (method !== "GET" && token()) headers.Authorization = `Bearer ${token()}`;
+  if (token()) headers.Authorization = `Bearer ${token()}`; // reads too, when the service has a token
   let res;
   try {
     res = await fetch(url, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
@@ -62,6 +79,7 @@ export async function request(method, path, { body, params, raw } = {}) {
   } catch {
     data = null;
   }
+  if (res.status === 401 && path !== "/session") window.dispatchEvent(new CustomEvent("lbw:sign-in"));
   if (!res.ok) throw new ApiError(res.status, messageOf(res.status, data, text), data);
   return data;
 }

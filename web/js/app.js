@@ -1,5 +1,5 @@
 // The dashboard's shell: a hash router over the pages, the API health in the header, the banner.
-import { api, onReachability } from "./api.js";
+import { api, onReachability, signIn, setToken, token } from "./api.js";
 import { h, clear } from "./util.js";
 import { renderResults } from "./results.js";
 import { renderPlot } from "./plot.js";
@@ -62,7 +62,51 @@ async function route() {
   try {
     current = (await spec.render(root, { args, query })) || null;
   } catch (err) {
+    if (err.status === 401) return; // the sign-in form took the page ("lbw:sign-in")
     root.append(h("div", { class: "alert error", role: "alert" }, `This page could not load: ${err.message}`));
+  }
+}
+
+/** The form a service with LBW_API_TOKEN shows until the browser signs in (once: the token
+ * stays in this browser, the read cookie for 30 days). */
+function signInForm(problem) {
+  const input = h("input", { type: "password", id: "sign-in-token", autocomplete: "current-password",
+    required: true, "aria-describedby": "sign-in-why" });
+  const status = h("p", { class: "small", role: "status" }, problem || "");
+  const form = h("form", { class: "panel sign-in", id: "sign-in" },
+    h("h2", {}, "Sign in"),
+    h("p", { id: "sign-in-why" }, "This service runs with an API token (LBW_API_TOKEN): enter it once to see its results, jobs and episodes."),
+    h("label", { class: "field" }, h("span", { text: "API token" }), input),
+    h("p", {}, h("button", { type: "submit" }, "Sign in")), status);
+  form.addEventListener("submit", async (e) => {
+    e.preventDefault();
+    try {
+      await signIn(input.value.trim());
+      meta = null;
+      route();
+    } catch (err) {
+      status.textContent = err.status === 401 ? "That is not this service's token." : err.message;
+    }
+  });
+  return form;
+}
+
+// any refused read (the service has a token this browser lacks) replaces the page by the form
+window.addEventListener("lbw:sign-in", () => {
+  if (document.getElementById("sign-in")) return;
+  if (current && current.dispose) current.dispose();
+  current = null;
+  clear(document.getElementById("main")).append(h("div", { class: "page", "data-page": "sign-in" }, signInForm()));
+});
+
+/** With a token required, refresh the read cookie from the kept token (or ask for one). */
+async function ensureSession() {
+  try {
+    const s = await api.get("/health");
+    if (!s.token_required || !token()) return;
+    await signIn(token());
+  } catch (err) {
+    if (err.status === 401) setToken(""); // a kept token that is no longer the service's
   }
 }
 
@@ -96,7 +140,8 @@ async function health() {
 }
 
 window.addEventListener("hashchange", route);
-window.addEventListener("DOMContentLoaded", () => {
+window.addEventListener("DOMContentLoaded", async () => {
+  await ensureSession();
   route();
   health();
   setInterval(health, 5000);

@@ -133,7 +133,7 @@ export async function renderLaunch(root, { query }) {
   root.append(status, form,
     h("details", {}, h("summary", {}, "Edit the spec as JSON"), jsonForm),
     h("details", {}, h("summary", {}, "API token"), h("div", { class: "panel" },
-      h("label", { class: "field" }, h("span", { text: "Bearer token for launching and cancelling" }), tokenInput))));
+      h("label", { class: "field" }, h("span", { text: "The service's API token (LBW_API_TOKEN), kept in this browser" }), tokenInput))));
 
   let preset = "";
   const size = () => {

@@ -21,4 +21,5 @@ def health(request: Request, session: SessionDep, settings: SettingsDep) -> Heal
         executor=settings.executor,
         workers=pool.alive() if pool is not None else 0,
         queue=queue.counts(session),
+        token_required=settings.token() is not None,
     )
