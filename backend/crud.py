@@ -159,6 +159,9 @@ def submit_ablation(
         )
         ids[step.key] = row_id(job)
         cached = queue.find_succeeded(session, step.key)
+        if cached is not None and not step.config.is_done():  # its files went or changed since
+            job.message = f"not reused: the artifact of job {cached.id} is missing or changed; it runs again"
+            cached = None
         if cached is not None:
             cached_steps += 1
             job.status, job.result, job.progress = JobStatus.SUCCEEDED, cached.result, 1.0
@@ -289,11 +292,21 @@ def record_artifact(session: Session, job: Job, result: dict[str, Any]) -> None:
     if job.key is None:
         return
     if job.kind == JobKind.COLLECT and _absent(session, Dataset, job.key):
-        session.add(Dataset(key=job.key, job_id=job.id, path=result.get("path"), summary=result))
+        digest = result.get("digest")
+        session.add(
+            Dataset(key=job.key, job_id=job.id, path=result.get("path"), digest=digest, summary=result)
+        )
     elif job.kind == JobKind.TRAIN and _absent(session, Model, job.key):
         variant = job.tags.get("variant") or job.params.get("variant")
         session.add(
-            Model(key=job.key, job_id=job.id, variant=variant, path=result.get("path"), summary=result)
+            Model(
+                key=job.key,
+                job_id=job.id,
+                variant=variant,
+                path=result.get("path"),
+                digest=result.get("digest"),
+                summary=result,
+            )
         )
     elif job.kind == JobKind.BENCH and _absent(session, BenchResult, job.key):
         record_bench(session, job, result)
@@ -321,6 +334,7 @@ def record_bench(session: Session, job: Job, result: dict[str, Any]) -> BenchRes
         refurbish=tags.get("refurbish"),
         wp_noise=tags.get("wp_noise"),
         episodes=int(result.get("episodes") or 0),
+        digest=result.get("digest"),
         **numbers,
     )
     session.add(row)

@@ -162,6 +162,8 @@ class Dataset(SQLModel, table=True):
     key: str = Field(unique=True)
     job_id: int | None = Field(default=None, foreign_key="job.id")
     path: str | None = None
+    digest: str | None = None
+    """SHA-256 over the artifact's files when it was made (lbw.digests)."""
     summary: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
     created_at: datetime = Field(default_factory=utcnow)
 
@@ -172,6 +174,7 @@ class Model(SQLModel, table=True):
     job_id: int | None = Field(default=None, foreign_key="job.id")
     variant: str | None = None
     path: str | None = None
+    digest: str | None = None
     summary: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
     created_at: datetime = Field(default_factory=utcnow)
 
@@ -202,6 +205,7 @@ class BenchResultBase(SQLModel):
 class BenchResult(BenchResultBase, table=True):
     id: int | None = Field(default=None, primary_key=True)
     job_id: int | None = Field(default=None, foreign_key="job.id")
+    digest: str | None = None
     created_at: datetime = Field(default_factory=utcnow)
 
 
@@ -333,6 +337,27 @@ class Health(SQLModel):
     queue: dict[str, int]
     token_required: bool = False
     """Whether reads and writes need the API token (LBW_API_TOKEN; ``POST /api/session``)."""
+
+
+class ArtifactCheck(SQLModel):
+    """One stored artifact checked against the digests recorded when it was made."""
+
+    kind: str
+    key: str
+    job_id: int | None
+    status: str
+    """``ok``; ``recorded`` (made before digests: trusted now and recorded); ``unchecked`` (a row
+    no job describes, without a recorded digest: left as it is); ``changed`` or ``missing``
+    (invalidated: its row is gone from the tables and its step runs again when
+    asked)."""
+    detail: str = ""
+
+
+class ArtifactsVerified(SQLModel):
+    checked: int
+    counts: dict[str, int]
+    problems: list[ArtifactCheck]
+    """The changed and missing artifacts (the ok and recorded ones are only counted)."""
 
 
 # --- request bodies ---------------------------------------------------------------------------

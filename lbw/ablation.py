@@ -8,12 +8,12 @@ from __future__ import annotations
 from dataclasses import fields, replace
 from typing import Annotated, Any, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, TypeAdapter, ValidationError, field_validator
 
 from lbw.artifacts import config_dict
 from lbw.bench.suites import SUITES
 from lbw.control.pid import ControllerConfig
-from lbw.sim.town_spec import TownFileError, town_path
+from lbw.sim.town_spec import TownFileError, available_towns, town_path
 from lbw.sim.world_types import Traffic
 from lbw.train.bc import TrainConfig, Variant
 
@@ -29,6 +29,9 @@ Seed = Annotated[int, Field(ge=0, le=SEED_MAX)]
 Minutes = Annotated[float, Field(ge=MIN_MINUTES, le=MAX_MINUTES, allow_inf_nan=False)]
 Noise = Annotated[float, Field(ge=0.0, le=MAX_WP_NOISE, allow_inf_nan=False)]
 Beta = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+SuiteName = Annotated[
+    str, Field(json_schema_extra={"enum": list[JsonValue](SUITES)})
+]  # checked by _known_suites
 TOWN02_SUITES = ("nc-regular", "nc-dense", "ob")
 TOWN03_SUITES = ("t3-nc-regular", "t3-nc-dense", "t3-ob")
 __all__ = [
@@ -119,7 +122,7 @@ class AblationSpec(BaseModel):
         min_length=1, max_length=12, description="minutes of ego driving in the training town"
     )
     seeds: list[Seed] = Field(default=[0], min_length=1, max_length=32, description="training seeds")
-    suites: list[str] = Field(default=list(TOWN02_SUITES), min_length=1, max_length=len(SUITES))
+    suites: list[SuiteName] = Field(default=list(TOWN02_SUITES), min_length=1, max_length=len(SUITES))
     episodes: int | None = Field(
         default=None, ge=1, le=MAX_EPISODES, description="first N episodes of each suite"
     )
@@ -132,7 +135,11 @@ class AblationSpec(BaseModel):
     sample_budget: int | None = Field(
         default=None, ge=1, le=MAX_SAMPLES, description="training samples per model"
     )
-    town: str = "Town01"
+    town: str = Field(
+        default="Town01",
+        description="an installed town (the CLI also takes a town file)",
+        json_schema_extra={"enum": list[JsonValue](available_towns())},
+    )
     traffic: Traffic = Traffic.DENSE
     validate_models: bool = Field(
         default=True, description="measure val_l1 on the held-out Town01 collection"

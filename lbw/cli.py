@@ -236,6 +236,36 @@ def tables_cmd(
     emit(report if as_json else {"steps": len(steps), "out": str(out) if out else None}, as_json)
 
 
+@app.command("verify")
+def verify_cmd(
+    quarantine: Annotated[
+        bool,
+        typer.Option(
+            "--quarantine", help="Move changed artifacts to runs/quarantine/ so their steps run again"
+        ),
+    ] = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Check every artifact in the runs folder (LBW_RUNS_DIR) against the digests recorded when it
+    was made; exit 1 if one changed or went missing. The service's database: POST /api/artifacts/verify."""
+    from lbw import digests
+
+    checked, changed = 0, []
+    for kind, key in digests.all_records():
+        checked += 1
+        verdict = digests.check(kind, key)
+        if verdict.status == "changed":
+            entry = {"kind": kind, "key": key, "detail": verdict.detail}
+            if quarantine:
+                files = [digests.runs_dir() / n for n in (digests.recorded(kind, key) or {}).get("files", {})]
+                entry["moved_to"] = str(digests.quarantine(kind, key, [f for f in files if f.exists()]))
+            changed.append(entry)
+            err.print(f"{kind} {key}: {verdict.detail}", markup=False, highlight=False)
+    emit({"checked": checked, "changed": changed if as_json else len(changed)}, as_json)
+    if changed:
+        raise typer.Exit(1)
+
+
 @app.command("figure")
 def figure(
     kind: Annotated[str, typer.Argument(help="town | bev")],

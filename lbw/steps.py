@@ -13,21 +13,25 @@ means one thing whoever runs it and lands in one artifact folder.
 from __future__ import annotations
 
 import enum
+import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
+from lbw import digests
 from lbw.ablation import apply_train_overrides, controller_config
 from lbw.artifacts import config_hash
 from lbw.bench.runner import BenchConfig, BenchResult, bench
 from lbw.bench.runner import is_done as bench_done
+from lbw.bench.runner import stored_files as bench_files
 from lbw.data.collect import CollectConfig, collect, dataset_path
 from lbw.data.drive import DriveConfig
 from lbw.data.store import StoredDataset, read_dataset, read_meta
 from lbw.sim.world_types import Traffic
 from lbw.train.bc import VALIDATION, TrainConfig, Variant, model_dir, model_key_for, stored_model
 
+log = logging.getLogger(__name__)
 Progress = Callable[[float, str], None]
 Options = tuple[tuple[str, Any], ...]  # a frozen {field: JSON value}
 EXPERT = "expert"
@@ -89,13 +93,22 @@ class CollectStep:
         )
 
     def is_done(self) -> bool:
-        return (self.path() / "meta.json").is_file()
+        return (self.path() / "meta.json").is_file() and _intact(self)
 
     def read(self) -> StoredDataset:
         return read_dataset(self.path())
 
+    def artifact_files(self) -> list[Path]:
+        return digests.files_under(self.path())
+
     def run(self, on_progress: Progress | None = None) -> dict[str, Any]:
-        return collect(self.collect_config(), on_progress=on_progress).summary()
+        stored = (self.path() / "meta.json").is_file()
+        return _checked(
+            self,
+            stored,
+            [self.path()],
+            lambda: collect(self.collect_config(), on_progress=on_progress).summary(),
+        )
 
 
 VALIDATION_STEP = CollectStep(
@@ -225,17 +238,23 @@ class TrainStep:
         return f"train {self.variant} {amount} seed {self.seed}{extra}"
 
     def is_done(self) -> bool:
-        return stored_model(self.key()) is not None  # the rule train() reuses a model by
+        return stored_model(self.key()) is not None and _intact(self)  # the rule train() reuses by
+
+    def artifact_files(self) -> list[Path]:
+        return digests.files_under(self.path())
 
     def run(self, on_progress: Progress | None = None, *, device: str = "auto") -> dict[str, Any]:
         """Train (its data and validation data must be stored; see ``needs``) or reuse."""
         from lbw.train.bc import train
 
-        if (stored := stored_model(self.key())) is not None:
-            return stored.summary()  # reused: no need to read the datasets
-        val = self.val.read() if self.val is not None else None
-        result = train(self.train_config(), self.data.read(), val=val, device=device, on_progress=on_progress)
-        return result.summary()
+        def make() -> dict[str, Any]:
+            if (stored := stored_model(self.key())) is not None:
+                return stored.summary()  # reused: no need to read the datasets
+            val = self.val.read() if self.val is not None else None
+            cfg, data = self.train_config(), self.data.read()
+            return train(cfg, data, val=val, device=device, on_progress=on_progress).summary()
+
+        return _checked(self, stored_model(self.key()) is not None, [self.path()], make)
 
     def needs(self) -> list[CollectStep | DatasetFolder | TrainStep]:
         """The steps whose artifacts this one reads: its data, validation data and ``init``."""
@@ -299,7 +318,10 @@ class BenchStep:
 
     def is_done(self) -> bool:
         trained = not isinstance(self.model, TrainStep) or self.model.is_done()
-        return trained and bench_done(self.bench_config(), self.record)
+        return trained and bench_done(self.bench_config(), self.record) and _intact(self)
+
+    def artifact_files(self) -> list[Path]:
+        return bench_files(self.bench_config(), self.record)
 
     def bench(
         self,
@@ -309,22 +331,64 @@ class BenchStep:
         batch: int = 8,
         record_all: bool = False,
     ) -> BenchResult:
-        """Run (or reuse) the episodes; ``record_all`` records every one (rerunning them)."""
-        return bench(
-            self.bench_config(),
+        """Run (or reuse) the episodes; ``record_all`` records every one (rerunning them). Episode
+        files that changed since this step made them are moved aside and run again first."""
+        config = self.bench_config()
+        if bench_done(config, self.record) and not digests.check(str(self.kind), self.key()).reusable:
+            _set_aside(self, self.artifact_files())
+        result = bench(
+            config,
             workers=workers,
             batch=batch,
             record=record_all,
             record_first=self.record,
             on_progress=on_progress,
         )
+        if record_all or digests.check(str(self.kind), self.key()).status != "ok":
+            digests.record(str(self.kind), self.key(), self.artifact_files())
+        return result
 
     def run(self, on_progress: Progress | None = None) -> dict[str, Any]:
         result = self.bench(on_progress)
-        return {**result.summary(), "episode_results": [r.to_json() for r in result.episodes]}
+        out = {**result.summary(), "episode_results": [r.to_json() for r in result.episodes]}
+        return {**out, "digest": _digest(self)}
 
 
 PipelineStep = CollectStep | TrainStep | BenchStep
+
+
+def _intact(step: PipelineStep) -> bool:
+    """Its stored files are what it made (or it has no record yet: see :mod:`lbw.digests`)."""
+    return digests.check(str(step.kind), step.key()).reusable
+
+
+def _digest(step: PipelineStep) -> str | None:
+    rec = digests.recorded(str(step.kind), step.key())
+    return rec["digest"] if rec else None
+
+
+def _set_aside(step: PipelineStep, paths: list[Path]) -> str:
+    """Quarantine a changed artifact so the step makes it again; says so in the log."""
+    verdict = digests.check(str(step.kind), step.key())
+    moved = digests.quarantine(str(step.kind), step.key(), paths)
+    why = f"the stored artifact of {step.kind} step {step.key()} changed since it was made ({verdict.detail})"
+    log.warning("%s: moved it to %s and making it again", why, moved)
+    return f"{why}; moved to {moved}; made again"
+
+
+def _checked(
+    step: CollectStep | TrainStep, stored: bool, roots: list[Path], make: Callable[[], dict[str, Any]]
+) -> dict[str, Any]:
+    """``make()`` (which reuses a stored artifact) after checking that artifact's digest: a
+    changed one is set aside first, so it is made again. The result carries the digest."""
+    kind, key = str(step.kind), step.key()
+    remade = _set_aside(step, roots) if stored and not digests.check(kind, key).reusable else None
+    result = make()
+    if digests.check(kind, key).status != "ok":  # made now, or made before digests existed
+        digests.record(kind, key, step.artifact_files())
+    return {**result, "digest": _digest(step), **({"remade": remade} if remade else {})}
+
+
 _KINDS: dict[StepKind, type[CollectStep] | type[TrainStep] | type[BenchStep]] = {
     StepKind.COLLECT: CollectStep,
     StepKind.TRAIN: TrainStep,

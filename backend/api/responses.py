@@ -25,4 +25,6 @@ _WHY = {
 
 def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
     """The ``responses`` of a route that can answer ``codes``."""
-    return {code: {"model": ErrorMessage, "description": _WHY[code]} for code in codes}
+    json_body = {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorMessage"}}}
+    # the content says JSON also on routes whose own answer is text (a job's log)
+    return {code: {"model": ErrorMessage, "description": _WHY[code], "content": json_body} for code in codes}

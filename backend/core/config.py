@@ -55,7 +55,7 @@ class Settings(BaseSettings):
     insecure: bool = False
     """Let ``lbw serve`` bind an address other than loopback without ``LBW_API_TOKEN``."""
     max_ablation_steps: int = Field(5_000, ge=1)
-    """The most steps one submitted ablation may expand into (the paper preset has 233): a larger
+    """The most steps one submitted ablation may expand into (the paper preset has 257): a larger
     one is refused with a 422 that says its count."""
 
     @field_validator("trusted_hosts", mode="before")

@@ -335,6 +335,20 @@ def stored_episodes(config: BenchConfig) -> list[EpisodeResult | None]:
     return [_read_episode(_episode_file(folder, s)) for s in config.specs()]
 
 
+def stored_files(config: BenchConfig, record_first: int = 0) -> list[Path]:
+    """The files of ``config``'s episodes that exist: each episode's result and the first
+    ``record_first`` episodes' recordings (what a bench step's digest covers, lbw.digests)."""
+    folder, out = bench_path(config), []
+    for i, spec in enumerate(config.specs()):
+        path = _episode_file(folder, spec)
+        if path.is_file():
+            out.append(path)
+        result = _read_episode(path) if i < record_first else None
+        if result is not None and result.recording is not None and Path(result.recording).is_file():
+            out.append(Path(result.recording))
+    return out
+
+
 def is_done(config: BenchConfig, record_first: int = 0) -> bool:
     """Every episode of ``config`` has a stored result (and the first ``record_first`` a
     recording)."""

@@ -184,9 +184,14 @@ def test_results_are_grouped_per_cell_and_recorded_once(client, engine) -> None:
     in_tables = result["tables"]["table1"]["ego"]["0.1"]["nc-empty"]
     assert in_tables == {k: ego[k] for k in ("mean", "std", "n", "ci95")}  # lbw.tables and the API agree
     assert result["tables"]["oracle"]["nc-empty"]["mean"] == 100.0
-    # the same ablation again: every step is cached, nothing is run or recorded twice
+    # the same ablation again: these jobs made no files (the drain only played the workers), so
+    # no step is reused; run again, nothing is recorded twice
     again = client.post("/api/ablations", json={"spec": {**TINY, "seeds": [0, 1]}}).json()
-    assert again["job"]["status"] == "succeeded" and {j["status"] for j in again["jobs"]} == {"succeeded"}
+    steps = [j for j in again["jobs"] if j["kind"] != "ablation"]
+    assert {j["status"] for j in steps} == {"queued"}
+    assert all(j["message"].startswith("not reused: the artifact of job") for j in steps)
+    _drain(engine, {0: 0.5, 1: 1.0})
+    assert client.get(f"/api/jobs/{again['job_id']}").json()["status"] == "succeeded"
     with Session(engine) as s:
         assert s.exec(select(func.count()).select_from(BenchResult)).one() == 4
         assert s.exec(select(func.count()).select_from(Episode)).one() == 8

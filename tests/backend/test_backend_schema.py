@@ -60,10 +60,14 @@ def test_every_declared_error_is_answered_and_every_answered_one_declared(client
     answer("POST", cancel, f"/api/jobs/{job}/cancel", 409, headers=TOKEN)  # already cancelled
     answer("POST", cancel, f"/api/jobs/{job}/cancel", 413, content=HUGE, headers={**TOKEN, **JSON})
     answer("GET", "/api/results/{result_id}", "/api/results/999", 404, headers=TOKEN)
+    answer("GET", "/api/results", "/api/results?ablation=999", 404, headers=TOKEN)
+    answer("GET", "/api/episodes", "/api/episodes?result=999", 404, headers=TOKEN)
     answer("GET", "/api/artifacts/{path}", "/api/artifacts/no/such.json", 404, headers=TOKEN)
     answer("GET", "/api/episodes/{episode_id}/thumbnail", "/api/episodes/999/thumbnail", 404, headers=TOKEN)
     answer("POST", "/api/session", "/api/session", 401, json={"token": "wrong"})
     answer("POST", "/api/session", "/api/session", 413, content=HUGE, headers=JSON)
+    verify = "/api/artifacts/verify"
+    answer("POST", verify, verify, 413, content=HUGE, headers={**TOKEN, **JSON})
     for method, route, code in sorted(declared):
         url = route.replace("{path}", "x").replace("{", "").replace("}", "")
         url = url.replace("ablation_id", "1").replace("job_id", "1").replace("result_id", "1")

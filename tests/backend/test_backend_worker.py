@@ -3,6 +3,7 @@ service restart, cancelling a running job, and kill -9 of a worker in the middle
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -276,3 +277,48 @@ def test_a_log_folder_that_cannot_be_written_fails_the_job_once_and_the_worker_l
         again = client.post("/api/ablations", json={"spec": {**TINY, "data_seed": 5}}).json()
         parent = _wait(lambda: _job(client, again["job_id"]), lambda j: j["status"] in FINAL, 240, "rerun")
         assert parent["status"] == "succeeded", parent["error"]
+
+
+def test_a_tampered_artifact_is_found_invalidated_and_made_again(runs) -> None:
+    """An expert episode rewritten with a valid but false outcome: verify finds it and takes the
+    result out of the tables; the next ablation does not reuse the step but drives it again."""
+    body = {"spec": {**TINY, "record_episodes": 0}}
+    with TestClient(_app(runs, workers=1)) as client:
+
+        def run_ablation() -> dict:
+            ablation = client.post("/api/ablations", json=body).json()
+            done = _wait(lambda: _job(client, ablation["job_id"]), lambda j: j["status"] in FINAL, 240, "it")
+            assert done["status"] == "succeeded", done["error"]
+            return ablation
+
+        def expert_rate() -> float | None:
+            cells = client.get("/api/results").json()["cells"]
+            return next((c["mean"] for c in cells if c["variant"] == "expert"), None)
+
+        first = run_ablation()
+        clean = client.post("/api/artifacts/verify").json()
+        assert (
+            clean["problems"] == [] and clean["counts"] == {"ok": clean["checked"]} and clean["checked"] == 5
+        )
+        assert expert_rate() == 100.0
+        expert = _by_kind(first["jobs"], "bench", "expert")
+        record = json.loads((runs / "digests" / "bench" / f"{expert['key']}.json").read_text())
+        (name,) = record["files"]
+        episode = runs / name
+        episode.write_text(json.dumps({**json.loads(episode.read_text()), "outcome": "collision"}))
+
+        found = client.post("/api/artifacts/verify").json()
+        assert [(p["kind"], p["key"], p["status"]) for p in found["problems"]] == [
+            ("bench", expert["key"], "changed")
+        ]
+        assert episode.name in found["problems"][0]["detail"]
+        assert expert_rate() is None  # the false result is not counted
+        assert "invalidated by verify" in _job(client, expert["id"])["message"]
+
+        again = run_ablation()
+        rerun = _by_kind(again["jobs"], "bench", "expert")
+        assert _job(client, rerun["id"])["attempts"] == 1  # it ran, it was not cached
+        assert "changed since it was made" in client.get(f"/api/jobs/{rerun['id']}/log").text
+        assert expert_rate() == 100.0 and json.loads(episode.read_text())["outcome"] == "success"
+        others = [j for j in again["jobs"] if j["kind"] != "ablation" and j["id"] != rerun["id"]]
+        assert all(_job(client, j["id"])["message"].startswith("cached") for j in others)

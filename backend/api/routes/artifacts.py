@@ -1,4 +1,5 @@
-"""``/api/artifacts/{path}``: downloads (recordings, checkpoints, meta.json) from runs/ only."""
+"""``/api/artifacts/{path}``: downloads (recordings, checkpoints, meta.json) from runs/ only;
+``POST /api/artifacts/verify``: every stored artifact checked against its digests."""
 
 from __future__ import annotations
 
@@ -7,9 +8,11 @@ from pathlib import Path, PurePosixPath
 from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
-from backend.api.deps import SettingsDep
+from backend.api.deps import SettingsDep, TokenDep, WriteSessionDep
 from backend.api.responses import errors
 from backend.errors import NotFound
+from backend.models import ArtifactsVerified
+from backend.verify import verify_artifacts
 
 router = APIRouter(prefix="/artifacts", tags=["artifacts"])
 
@@ -29,6 +32,16 @@ def confined(root: Path, rel: str) -> Path:
     if not found:
         raise NotFound("artifact", rel)
     return path
+
+
+@router.post("/verify", dependencies=[TokenDep], responses=errors(401, 413))
+def verify(session: WriteSessionDep) -> ArtifactsVerified:
+    """Hash every dataset, model and bench result the database points to and compare with the
+    digests recorded when each was made; a changed or missing one is invalidated (its row goes,
+    its step runs again when an ablation needs it; its files stay where they are)."""
+    verified = verify_artifacts(session)
+    session.commit()
+    return verified
 
 
 @router.get("/{path:path}", responses=errors(404))

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Query
 from sqlmodel import col, select
 
 from backend.api.deps import SQL_INT_MAX, SessionDep, SettingsDep
+from backend.api.responses import errors
 from backend.db import get_row
 from backend.models import BenchResult, Episode, EpisodePublic, EpisodesPublic
 
@@ -26,7 +27,7 @@ def recording_url(runs_dir: Path, recording: str | None) -> str | None:
     return f"/api/artifacts/{rel.as_posix()}"
 
 
-@router.get("")
+@router.get("", responses=errors(404))
 def list_episodes(
     result: Annotated[int, Query(ge=0, le=SQL_INT_MAX)], session: SessionDep, settings: SettingsDep
 ) -> EpisodesPublic:

@@ -33,7 +33,7 @@ def _beta(value: str | None) -> tuple[float | None, bool]:
 BETA_PATTERN = r"^([Nn][Oo][Nn][Ee]|[Nn][Uu][Ll][Ll]|[0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?)$"
 
 
-@router.get("", response_model=ResultsPublic)
+@router.get("", response_model=ResultsPublic, responses=errors(404))
 def results_table(
     session: SessionDep,
     variant: str | None = None,
