@@ -43,7 +43,7 @@ def test_no_request_from_the_schema_gets_a_server_error(tmp_path) -> None:
                 # so a schema-valid spec may be refused there: that check alone is left out
                 skip = [positive_data_acceptance] if case.operation.label == "POST /api/ablations" else []
                 case.call_and_validate(excluded_checks=skip)
-                sent.append(operation.label)
+                sent.append(case.operation.label)
 
             fuzz()
             seen.append(operation.label)
