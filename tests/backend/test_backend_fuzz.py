@@ -30,7 +30,7 @@ def test_no_request_from_the_schema_gets_a_server_error(tmp_path) -> None:
 
             @given(case=operation.as_strategy())
             @settings(
-                max_examples=int(os.environ.get("LBW_FUZZ_EXAMPLES", "120")),
+                max_examples=int(os.environ.get("LBW_FUZZ_EXAMPLES", "200")),
                 deadline=None,
                 suppress_health_check=list(HealthCheck),
                 database=None,
@@ -49,4 +49,4 @@ def test_no_request_from_the_schema_gets_a_server_error(tmp_path) -> None:
             seen.append(operation.label)
     assert len(seen) >= 10, seen
     print(f"{len(sent)} requests over {len(seen)} operations")
-    assert len(sent) >= 1500 or os.environ.get("LBW_FUZZ_EXAMPLES"), len(sent)
+    assert len(sent) >= 2000 or os.environ.get("LBW_FUZZ_EXAMPLES"), len(sent)  # a few thousand
