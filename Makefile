@@ -21,7 +21,8 @@ demo: $(STAMP)
 	$(BIN)/lbw sim-bench --town Town01 --traffic regular --seconds 60
 	$(BIN)/lbw expert --suite nc-regular --town Town02 --episodes 5
 
-# the default suite, then the dashboard in headless Chromium (skipped, with the reason, without chromium)
+# the default suite, then the dashboard in headless Chromium (without chromium they fail naming the
+# install; LBW_SKIP_BROWSER_TESTS=1 skips them on purpose)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 	$(BIN)/python -m pytest -q -m browser -rs

@@ -3,8 +3,8 @@ seeded through the backend's own functions (``queue.enqueue``, ``crud.record_ben
 success rates, the real service started as a subprocess (``serve``), and headless Chromium
 (Debian's ``chromium`` driven by pip ``playwright``; never ``playwright install``).
 
-Importing this module skips the test module that imports it when there is no chromium on PATH or
-no pip playwright."""
+Without chromium on PATH or pip playwright the browser tests fail with the install command
+(``require_browser``); ``LBW_SKIP_BROWSER_TESTS=1`` skips them on purpose."""
 
 from __future__ import annotations
 
@@ -46,11 +46,33 @@ def _chromium() -> str | None:
     return next((p for n in ("chromium", "chromium-browser") if (p := shutil.which(n))), None)
 
 
-if _chromium() is None:
-    pytest.skip(
-        "no chromium on PATH (Debian: apt-get install -y chromium; .ci/run does)", allow_module_level=True
+SKIP_VARIABLE = "LBW_SKIP_BROWSER_TESTS"
+
+
+def require_browser() -> None:
+    """Without a browser the dashboard is untested: say so and fail (a non-zero exit), unless the
+    person running the tests asked to go without them (tests/web/conftest.py calls this once,
+    before any browser test's fixtures)."""
+    if _chromium() is not None and sync_api is not None:
+        return
+    what = (
+        "no chromium on PATH (Debian: sudo apt-get install -y chromium)"
+        if _chromium() is None
+        else "pip playwright is not installed (pip install -e '.[dev]')"
     )
-sync_api = pytest.importorskip("playwright.sync_api", reason="pip playwright is not installed")
+    if os.environ.get(SKIP_VARIABLE) == "1":
+        pytest.skip(f"{what}; skipped because {SKIP_VARIABLE}=1")
+    pytest.fail(
+        f"{what}: the dashboard's browser tests cannot run. Install it (.ci/run does), or set "
+        f"{SKIP_VARIABLE}=1 to run the suite without them on purpose.",
+        pytrace=False,
+    )
+
+
+try:
+    from playwright import sync_api
+except ImportError:  # require_browser() says what to install
+    sync_api = None  # type: ignore[assignment]
 
 
 # --- seeding through the backend ---------------------------------------------------------------
