@@ -33,19 +33,27 @@ def session_value(token: str) -> str:
     return hmac.new(token.encode(), b"lbw-lab read session", hashlib.sha256).hexdigest()
 
 
-def shown_token(headers: dict[bytes, bytes]) -> str | None:
-    """The token a request shows in a header, if any."""
-    auth = headers.get(b"authorization", b"").decode("latin-1")
-    if auth.lower().startswith("bearer "):
-        return auth[7:].strip()
-    given = headers.get(b"x-api-token")
-    return given.decode("latin-1") if given is not None else None
+def shown_token(authorization: str | None, x_api_token: str | None) -> str | None:
+    """The token a request shows: ``Authorization: Bearer <token>``, else ``X-API-Token``."""
+    if authorization and authorization.lower().startswith("bearer "):
+        return authorization[7:].strip()
+    return x_api_token
+
+
+def same_secret(given: str | None, expected: str) -> bool:
+    """Whether ``given`` is ``expected`` (the token, or the session cookie's value), in constant
+    time."""
+    return given is not None and secrets.compare_digest(given.encode(), expected.encode())
 
 
 def may_read(headers: dict[bytes, bytes], token: str) -> bool:
     """Whether a request shows ``token`` (a header) or its session cookie."""
-    given = shown_token(headers)
-    if given is not None and secrets.compare_digest(given.encode(), token.encode()):
+
+    def header(name: bytes) -> str | None:
+        value = headers.get(name)
+        return value.decode("latin-1") if value is not None else None
+
+    if same_secret(shown_token(header(b"authorization"), header(b"x-api-token")), token):
         return True
     cookie = SimpleCookie()
     try:
@@ -53,9 +61,7 @@ def may_read(headers: dict[bytes, bytes], token: str) -> bool:
     except Exception:  # a malformed Cookie header shows no session
         return False
     session = cookie.get(SESSION_COOKIE)
-    return session is not None and secrets.compare_digest(
-        session.value.encode(), session_value(token).encode()
-    )
+    return same_secret(session.value if session is not None else None, session_value(token))
 
 
 class ReadAuth:

@@ -257,8 +257,7 @@ def verify_cmd(
         if verdict.status == "changed":
             entry = {"kind": kind, "key": key, "detail": verdict.detail}
             if quarantine:
-                files = [digests.runs_dir() / n for n in (digests.recorded(kind, key) or {}).get("files", {})]
-                entry["moved_to"] = str(digests.quarantine(kind, key, [f for f in files if f.exists()]))
+                entry["moved_to"] = str(digests.quarantine(kind, key, digests.recorded_files(kind, key)))
             changed.append(entry)
             err.print(f"{kind} {key}: {verdict.detail}", markup=False, highlight=False)
     emit({"checked": checked, "changed": changed if as_json else len(changed)}, as_json)

@@ -97,6 +97,12 @@ def check(kind: str, key: str) -> Check:
     return Check("changed", shown)
 
 
+def recorded_files(kind: str, key: str) -> list[Path]:
+    """The files step ``key``'s record names that are still there."""
+    names = (recorded(kind, key) or {}).get("files", {})
+    return [p for p in (runs_dir() / n for n in sorted(names)) if p.exists()]
+
+
 def quarantine(kind: str, key: str, paths: Iterable[Path]) -> Path:
     """Move ``paths`` (files or folders under the runs folder) and the step's record to
     ``runs/quarantine/<time>-<kind>-<key>/``, keeping their places relative to the runs folder;

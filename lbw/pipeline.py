@@ -135,8 +135,10 @@ def expand(spec: AblationSpec) -> list[Step]:
             data, Variant.EGO, seed, sample_budget=spec.sample_budget, val=val, options=frozen(spec.train)
         )
         deps = tuple(k for k in (data_key, val_key) if k)
+        ego_key = None
         if beta is not None:  # refurbishment reuses the ego model of the same data and seed
-            deps += (add(_train_step(base, deps)),)
+            ego_key = add(_train_step(base, deps))
+            deps += (ego_key,)
         train = replace(base, variant=variant, refurbish=beta, wp_noise=noise)
         model_key = add(_train_step(train, deps))
         plain = beta is None and noise == 0
@@ -153,9 +155,9 @@ def expand(spec: AblationSpec) -> list[Step]:
 
             town03_deps = tuple(k for k in (adapt_key, val_key) if k)
             tuned_deps: tuple[str, ...] = (*town03_deps, model_key)
-            if beta is not None:  # relabelled by the ego model fine-tuned on the same Town03 data
+            if ego_key is not None:  # relabelled by the ego model fine-tuned on the same Town03 data
                 tuned_ego = _adapted(base, adapt, spec)
-                tuned_deps += (add(_train_step(tuned_ego, (*town03_deps, base.key()))),)
+                tuned_deps += (add(_train_step(tuned_ego, (*town03_deps, ego_key))),)
             tuned = _adapted(train, adapt, spec)
             tuned_key = add(_train_step(tuned, tuned_deps))
             for suite in town03:

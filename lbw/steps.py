@@ -92,8 +92,12 @@ class CollectStep:
             held_out=bool(d.get("held_out", False)),
         )
 
+    def stored(self) -> bool:
+        """Its artifact is there (intact or not: ``is_done`` also checks its digests)."""
+        return (self.path() / "meta.json").is_file()
+
     def is_done(self) -> bool:
-        return (self.path() / "meta.json").is_file() and _intact(self)
+        return self.stored() and _intact(self)
 
     def read(self) -> StoredDataset:
         return read_dataset(self.path())
@@ -102,13 +106,9 @@ class CollectStep:
         return digests.files_under(self.path())
 
     def run(self, on_progress: Progress | None = None) -> dict[str, Any]:
-        stored = (self.path() / "meta.json").is_file()
-        return _checked(
-            self,
-            stored,
-            [self.path()],
-            lambda: collect(self.collect_config(), on_progress=on_progress).summary(),
-        )
+        intact, remade = _check_before_reuse(self, lambda: [self.path()])
+        result = collect(self.collect_config(), on_progress=on_progress).summary()
+        return _with_digest(self, result, intact, remade)
 
 
 VALIDATION_STEP = CollectStep(
@@ -237,8 +237,13 @@ class TrainStep:
         amount = f"{source.minutes:g} min" if isinstance(source, CollectStep) else Path(source.path).name
         return f"train {self.variant} {amount} seed {self.seed}{extra}"
 
+    def stored(self) -> bool:
+        """Its model is there (the rule train() reuses a model by; ``is_done`` also checks its
+        digests)."""
+        return stored_model(self.key()) is not None
+
     def is_done(self) -> bool:
-        return stored_model(self.key()) is not None and _intact(self)  # the rule train() reuses by
+        return self.stored() and _intact(self)
 
     def artifact_files(self) -> list[Path]:
         return digests.files_under(self.path())
@@ -247,14 +252,14 @@ class TrainStep:
         """Train (its data and validation data must be stored; see ``needs``) or reuse."""
         from lbw.train.bc import train
 
-        def make() -> dict[str, Any]:
-            if (stored := stored_model(self.key())) is not None:
-                return stored.summary()  # reused: no need to read the datasets
+        intact, remade = _check_before_reuse(self, lambda: [self.path()])
+        if (stored := stored_model(self.key())) is not None:
+            result = stored.summary()  # reused: no need to read the datasets
+        else:
             val = self.val.read() if self.val is not None else None
             cfg, data = self.train_config(), self.data.read()
-            return train(cfg, data, val=val, device=device, on_progress=on_progress).summary()
-
-        return _checked(self, stored_model(self.key()) is not None, [self.path()], make)
+            result = train(cfg, data, val=val, device=device, on_progress=on_progress).summary()
+        return _with_digest(self, result, intact, remade)
 
     def needs(self) -> list[CollectStep | DatasetFolder | TrainStep]:
         """The steps whose artifacts this one reads: its data, validation data and ``init``."""
@@ -316,9 +321,14 @@ class BenchStep:
             town=d.get("town"),
         )
 
+    def stored(self) -> bool:
+        """Every episode's result (and recording) is there; ``is_done`` also checks the model and
+        the digests."""
+        return bench_done(self.bench_config(), self.record)
+
     def is_done(self) -> bool:
         trained = not isinstance(self.model, TrainStep) or self.model.is_done()
-        return trained and bench_done(self.bench_config(), self.record) and _intact(self)
+        return trained and self.stored() and _intact(self)
 
     def artifact_files(self) -> list[Path]:
         return bench_files(self.bench_config(), self.record)
@@ -333,18 +343,16 @@ class BenchStep:
     ) -> BenchResult:
         """Run (or reuse) the episodes; ``record_all`` records every one (rerunning them). Episode
         files that changed since this step made them are moved aside and run again first."""
-        config = self.bench_config()
-        if bench_done(config, self.record) and not digests.check(str(self.kind), self.key()).reusable:
-            _set_aside(self, self.artifact_files())
+        intact, _ = _check_before_reuse(self, self.artifact_files)
         result = bench(
-            config,
+            self.bench_config(),
             workers=workers,
             batch=batch,
             record=record_all,
             record_first=self.record,
             on_progress=on_progress,
         )
-        if record_all or digests.check(str(self.kind), self.key()).status != "ok":
+        if record_all or not intact:  # made now (or again), or made before digests existed
             digests.record(str(self.kind), self.key(), self.artifact_files())
         return result
 
@@ -367,26 +375,29 @@ def _digest(step: PipelineStep) -> str | None:
     return rec["digest"] if rec else None
 
 
-def _set_aside(step: PipelineStep, paths: list[Path]) -> str:
-    """Quarantine a changed artifact so the step makes it again; says so in the log."""
-    verdict = digests.check(str(step.kind), step.key())
-    moved = digests.quarantine(str(step.kind), step.key(), paths)
-    why = f"the stored artifact of {step.kind} step {step.key()} changed since it was made ({verdict.detail})"
-    log.warning("%s: moved it to %s and making it again", why, moved)
-    return f"{why}; moved to {moved}; made again"
-
-
-def _checked(
-    step: CollectStep | TrainStep, stored: bool, roots: list[Path], make: Callable[[], dict[str, Any]]
-) -> dict[str, Any]:
-    """``make()`` (which reuses a stored artifact) after checking that artifact's digest: a
-    changed one is set aside first, so it is made again. The result carries the digest."""
+def _check_before_reuse(step: PipelineStep, paths: Callable[[], list[Path]]) -> tuple[bool, str | None]:
+    """Hash a stored artifact once before the step reuses it. Returns ``(intact, remade)``:
+    intact when it is stored, recorded and unchanged (nothing to record after the step); a
+    changed one is moved aside (``paths()``: what to move), so the step makes it again, and
+    ``remade`` says so (also in the log)."""
+    if not step.stored():
+        return False, None
     kind, key = str(step.kind), step.key()
-    remade = _set_aside(step, roots) if stored and not digests.check(kind, key).reusable else None
-    result = make()
-    if digests.check(kind, key).status != "ok":  # made now, or made before digests existed
-        digests.record(kind, key, step.artifact_files())
-    return {**result, "digest": _digest(step), **({"remade": remade} if remade else {})}
+    verdict = digests.check(kind, key)
+    if verdict.status != "changed":
+        return verdict.status == "ok", None
+    moved = digests.quarantine(kind, key, paths())
+    why = f"the stored artifact of {kind} step {key} changed since it was made ({verdict.detail})"
+    log.warning("%s: moved it to %s and making it again", why, moved)
+    return False, f"{why}; moved to {moved}; made again"
+
+
+def _with_digest(
+    step: CollectStep | TrainStep, result: dict[str, Any], intact: bool, remade: str | None
+) -> dict[str, Any]:
+    """``result`` with the artifact's digest, recorded now unless it was reused intact."""
+    digest = _digest(step) if intact else digests.record(str(step.kind), step.key(), step.artifact_files())
+    return {**result, "digest": digest, **({"remade": remade} if remade else {})}
 
 
 _KINDS: dict[StepKind, type[CollectStep] | type[TrainStep] | type[BenchStep]] = {

@@ -149,6 +149,7 @@ def test_town03_suites_bench_the_noise_study_fine_tuned_with_its_own_refurbishin
         meta = tuned.init.path() / "meta.json"
         meta.parent.mkdir(parents=True)
         meta.write_text(json.dumps({"refurbish": {"ego_model": str(town01_ego.config.path())}}))
+        (meta.parent / "model.pt").touch()  # a stored model is its meta and its weights
         cfg = tuned.train_config()
         ego_stage = cfg.ego_stage(ego_stage_init(cfg))
         assert model_key_for(ego_stage, tuned.data.key(), tuned.val.key()) == ego_dep

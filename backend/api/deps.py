@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import secrets
 from collections.abc import Iterator
 from typing import Annotated
 
@@ -12,6 +11,7 @@ from sqlalchemy import Engine
 from sqlmodel import Session
 
 from backend.core.config import Settings
+from backend.read_auth import same_secret, shown_token
 
 
 def get_settings(request: Request) -> Settings:
@@ -62,12 +62,7 @@ def require_token(
     """With ``LBW_API_TOKEN`` set, a mutating route needs ``Authorization: Bearer <token>`` (or
     ``X-API-Token: <token>``)."""
     expected = settings.token()
-    if expected is None:
-        return
-    given = x_api_token
-    if authorization and authorization.lower().startswith("bearer "):
-        given = authorization[7:].strip()
-    if given is None or not secrets.compare_digest(given.encode(), expected.encode()):
+    if expected is not None and not same_secret(shown_token(authorization, x_api_token), expected):
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
             "this route needs the API token (Authorization: Bearer ...)",

@@ -338,11 +338,10 @@ def ego_stage_init(cfg: TrainConfig) -> str | None:
     not refurbished: it has no ego model to fine-tune."""
     if cfg.init is None:
         return None
-    meta_path = model_dir(cfg.init) / "meta.json"
-    try:
-        refurbished = json.loads(meta_path.read_text()).get("refurbish")
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"no model {cfg.init!r} to fine-tune from ({meta_path}: {exc})") from None
+    init = stored_model(cfg.init)
+    if init is None:
+        raise ValueError(f"no model {cfg.init!r} to fine-tune from (expected {model_dir(cfg.init)})")
+    refurbished = init.meta.get("refurbish")
     if not refurbished or not refurbished.get("ego_model"):
         raise ValueError(
             f"refurbishing while fine-tuning needs an init model that was refurbished itself "

@@ -3,14 +3,12 @@
 
 from __future__ import annotations
 
-import secrets
-
 from fastapi import APIRouter, HTTPException, Response, status
 from pydantic import BaseModel, ConfigDict, Field
 
 from backend.api.deps import SettingsDep
 from backend.api.responses import errors
-from backend.read_auth import SESSION_COOKIE, session_value
+from backend.read_auth import SESSION_COOKIE, same_secret, session_value
 
 router = APIRouter(prefix="/session", tags=["session"])
 
@@ -32,7 +30,7 @@ def sign_in(body: SignIn, response: Response, settings: SettingsDep) -> SessionS
     expected = settings.token()
     if expected is None:
         return SessionState(token_required=False, signed_in=True)
-    if not secrets.compare_digest(body.token.encode(), expected.encode()):
+    if not same_secret(body.token, expected):
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED, "wrong API token", headers={"WWW-Authenticate": "Bearer"}
         )
