@@ -4,7 +4,7 @@ Every candidate drives the ``dev-nc-empty`` episodes (its lateral deviation in e
 right turn: the largest distance from the route's centre line within the turn) and the
 ``dev-nc-dense`` episodes (success) with the oracle's waypoints: the true route at the expert's
 planned speeds, what a perfect network would predict. The expert drives the same episodes as
-the reference. No learned model and no Town02 or Town03 episode is involved (PROTOCOL.md).
+the reference. No learned model and no Town02 or Town03 episode is involved (docs/protocol.md).
 
     python benchmarks/controller_selection.py --json            # the whole table (~25 min, 2 workers)
     python benchmarks/controller_selection.py --only pure-pursuit+plan --episodes 10

@@ -1,4 +1,4 @@
-"""What an ablation is (DESIGN.md section 4): the :class:`AblationSpec` a user writes (variants x
+"""What an ablation is (docs/design.md section 4): the :class:`AblationSpec` a user writes (variants x
 budgets x seeds x refurbishment x waypoint noise x suites, the training options of every model,
 the data seed), its validation, and the presets. :mod:`lbw.pipeline` expands a spec into steps.
 """
@@ -17,7 +17,7 @@ from lbw.sim.town_spec import TownFileError, available_towns, town_path
 from lbw.sim.world_types import Traffic
 from lbw.train.bc import TrainConfig, Variant
 
-DATA_SEED = 0  # one dataset per budget; the training seed varies, the data does not (PROTOCOL.md)
+DATA_SEED = 0  # one dataset per budget; the training seed varies, the data does not (docs/protocol.md)
 # the ranges every numeric field of a spec must lie in (the schema shows them; a spec outside is
 # refused at submission, never in a job)
 SEED_MAX = 2**31 - 1
@@ -213,7 +213,7 @@ class AblationSpec(BaseModel):
 
 
 PRESETS: dict[str, AblationSpec] = {
-    # PROTOCOL.md's full design: Table 1 (4 variants x 3 budgets x 3 seeds x 3 suites x 50 episodes),
+    # docs/protocol.md's full design: Table 1 (4 variants x 3 budgets x 3 seeds x 3 suites x 50 episodes),
     # Table 2 (the 60-minute models fine-tuned on 10 minutes of Town03, 3 Town03 suites) and
     # Table 3 (lbw-late on 60 minutes with 1 m waypoint noise, with and without refurbishment).
     "paper": AblationSpec(
@@ -227,6 +227,16 @@ PRESETS: dict[str, AblationSpec] = {
     # episode of NC-R, NC-D and OB, the plain and the late-fusion LbW variant and the late one
     # refurbished at beta 0.5 (late fusion is the paper's best variant; the choice reads none of
     # our test scores), 100k samples per model. Paired comparisons with CIs (lbw.stats).
+    # The smallest run that shows a signal (about 20 minutes on 2 quiet cores): Ego against late
+    # fusion, the pair whose NC-Dense difference the quick preset resolved, 10 minutes of data,
+    # three training seeds, every episode of NC-R and NC-D, 60k samples per model.
+    "small": AblationSpec(
+        variants=[Variant.EGO, Variant.LBW_LATE],
+        budgets=[10],
+        seeds=[0, 1, 2],
+        suites=["nc-regular", "nc-dense"],
+        sample_budget=60_000,
+    ),
     "quick": AblationSpec(
         variants=[Variant.EGO, Variant.LBW, Variant.LBW_LATE],
         budgets=[10],
@@ -242,4 +252,4 @@ def preset(name: str) -> AblationSpec:
     try:
         return PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown preset {name!r}; choose {' or '.join(PRESETS)}") from None
+        raise ValueError(f"unknown preset {name!r}; choose {', '.join(PRESETS)}") from None

@@ -1,4 +1,4 @@
-"""Where artifacts live and how configs name them (DESIGN.md section 4).
+"""Where artifacts live and how configs name them (docs/design.md section 4).
 
 A step's artifact folder is ``runs/<kind>/<hash>/`` where the hash is a stable content hash of
 its frozen config; ``LBW_RUNS_DIR`` moves ``runs/``.

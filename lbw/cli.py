@@ -1,4 +1,4 @@
-"""The ``lbw`` command (DESIGN.md section 6). With ``--json`` the last printed line is one JSON
+"""The ``lbw`` command (docs/design.md section 6). With ``--json`` the last printed line is one JSON
 object; progress goes to stderr."""
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def _run_expert_episode(spec):  # top level: picklable for the process pool
 
 @app.command("expert")
 def expert(
-    suite: Annotated[str, typer.Option(help="nc-empty | nc-regular | nc-dense | ob")],
+    suite: Annotated[str, typer.Option(help="nc-empty | nc-regular | nc-dense | ob | t3-... | dev-...")],
     town: Annotated[str | None, typer.Option(help="Town (default: the suite's test town)")] = None,
     episodes: Annotated[int | None, typer.Option(help="Run only the first N episodes")] = None,
     workers: Annotated[int, typer.Option(help="Worker processes")] = 2,
@@ -111,6 +111,50 @@ def expert(
                 for r in results
                 if r.outcome != Outcome.SUCCESS
             ],
+            "wall_s": round(time.perf_counter() - start, 1),
+        },
+        as_json,
+    )
+
+
+@app.command("routes")
+def routes_cmd(
+    town: Annotated[str, typer.Option(help="Town name or town file")],
+    per_set: Annotated[int, typer.Option(help="Start/goal pairs per route set")] = 25,
+    seed: Annotated[int | None, typer.Option(help="Draw other routes (default: each set's own seed)")] = None,
+    redo: Annotated[bool, typer.Option("--redo", help="Remake the sets the file already has")] = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Make a town's route sets (NoCrash's and OB's, the held-out maneuvers' where the town has
+    them), each route checked drivable by the expert, and write them beside the town file as
+    `<stem>.routes.json`. Lengths follow from the size of the town's roads."""
+    from lbw.bench.routes import make_routes, route_lengths, route_sets
+    from lbw.bench.suites import SuiteError
+    from lbw.sim.town import load_town
+
+    if per_set < 1:
+        fail("--per-set must be >= 1")
+    start = time.perf_counter()
+    try:
+        lengths = route_lengths(load_town(town))
+        sets = route_sets(town)
+        with progress_bar() as bar:
+            tasks = {name: bar.add_task(f"routes {name}", total=per_set) for name in sets}
+
+            def advance(name: str, done: int, _: int) -> None:
+                bar.update(tasks[name], completed=done)
+
+            path, data = make_routes(town, per_set, seed, redo, progress=advance)
+            for task in tasks.values():  # kept sets are complete too
+                bar.update(task, completed=per_set)
+    except (SuiteError, TownFileError) as exc:
+        fail(str(exc))
+    emit(
+        {
+            "town": data["town"],
+            "path": str(path),
+            "lengths_m": [lengths.low, lengths.high],
+            "sets": {name: len(routes) for name, routes in data["routes"].items()},
             "wall_s": round(time.perf_counter() - start, 1),
         },
         as_json,
@@ -303,7 +347,7 @@ def figure(
     try:
         from lbw.bench.suites import SuiteError, load_routes, route_for
 
-        for k, spec in enumerate(load_routes(world.town.name, "nocrash")[:5]):
+        for k, spec in enumerate(load_routes(town, "nocrash")[:5]):
             draw_route(img, cv, route_for(world.town, spec).xy, ROUTE_COLORS[k % len(ROUTE_COLORS)])
     except SuiteError:
         pass

@@ -89,7 +89,11 @@ def train_cmd(
     wp_noise: Annotated[float, typer.Option(help="Gaussian noise [m] on the LbW labels")] = 0.0,
     epochs: Annotated[int | None, typer.Option(help="Epochs (default: from --samples)")] = None,
     samples: Annotated[
-        int | None, typer.Option(help="Samples to draw in training when --epochs is not given")
+        int | None,
+        typer.Option(
+            help="Samples to draw in training when --epochs is not given, rounded up to whole "
+            "epochs (the JSON gives samples_requested and samples_trained)"
+        ),
     ] = None,
     watched_loss: Annotated[
         str, typer.Option(help="inferred (LbW) | min-over-commands (LAV) for watched vehicles")

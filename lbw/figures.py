@@ -1,6 +1,6 @@
 """Pictures for people: top-down town maps with traffic and routes (``lbw figure town``).
 
-Drawing lives here, apart from the simulator (STYLE.md: the simulator never draws).
+Drawing lives here, apart from the simulator (the simulator never draws).
 """
 
 from __future__ import annotations

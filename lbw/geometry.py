@@ -1,6 +1,6 @@
 """All SE(2) math of LbW Lab: poses, frame transforms, yaw wrapping, boxes.
 
-Conventions (DESIGN.md section 2): world metres, x east, y north, yaw in radians counter-clockwise
+Conventions (docs/design.md section 2): world metres, x east, y north, yaw in radians counter-clockwise
 from +x. An agent frame has its origin at the agent's box centre, x forward, y left. A pose is an
 array ``(..., 3)`` of ``(x [m], y [m], yaw [rad])``. Every function is pure and vectorised over
 leading dimensions.

@@ -1,4 +1,4 @@
-"""Ablation plans (DESIGN.md section 4): a spec expands into a DAG of collect -> train -> bench.
+"""Ablation plans (docs/design.md section 4): a spec expands into a DAG of collect -> train -> bench.
 
 Every step is keyed by the content hash of its config, which is also its artifact folder for
 collect and train steps (``runs/datasets/<key>``, ``runs/models/<key>``); a step whose artifact

@@ -1,4 +1,4 @@
-"""Confidence intervals for success rates (PROTOCOL.md, "Statistics").
+"""Confidence intervals for success rates (docs/protocol.md, "Statistics").
 
 A results cell is a success matrix, training seeds x episodes: entry ``[s, e]`` is 1 when seed
 ``s``'s model succeeded on episode ``e`` (one route under one traffic seed), 0 when it failed. Its

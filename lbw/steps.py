@@ -1,4 +1,4 @@
-"""The three kinds of pipeline step as frozen configs (DESIGN.md section 4): a
+"""The three kinds of pipeline step as frozen configs (docs/design.md section 4): a
 :class:`CollectStep`, a :class:`TrainStep` (with its data, its validation data and the model it
 fine-tunes, if any) and a :class:`BenchStep` (with its model's train step, a reference agent or a
 model folder).

@@ -47,7 +47,7 @@ OB_SUITES = ("ob", "t3-ob")
 CEILING_MARGIN = 5.0
 """[points] a suite whose every row (models, expert, oracle) scores at least 100 - this is marked
 as not discriminating."""
-# PROTOCOL.md: the paper's Table 1, success % (mean, std) per variant, budget and suite
+# docs/protocol.md: the paper's Table 1, success % (mean, std) per variant, budget and suite
 PAPER_TABLE1: dict[str, dict[str, dict[str, tuple[int, int]]]] = {
     "ego": {
         "60": {"nc-regular": (46, 1), "nc-dense": (18, 1), "ob": (56, 1)},

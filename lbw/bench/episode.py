@@ -252,7 +252,7 @@ def run_episodes(
         while pending and len(active) < batch:
             i, spec = pending.pop()
             run = EpisodeRun(spec, max_seconds=max_seconds)
-            active.append((i, run, policy.start(run.world, run.seed + 1_000_000 * seed)))
+            active.append((i, run, policy.start(run.world, policy_seed(run, seed))))
             if record_dir is not None:
                 recorders[i] = _recorder(Path(record_dir), run, policy)
         controls = policy.act([r.world for _, r, _ in active], [s for _, _, s in active])
@@ -274,11 +274,18 @@ def run_episodes(
     return [results[i] for i in range(len(specs))]
 
 
+def policy_seed(run: EpisodeRun, seed: int) -> int:
+    """The seed a policy starts an episode with under the benchmark's ``seed`` (its perception
+    noise): one per episode and benchmark seed."""
+    return run.seed + 1_000_000 * seed
+
+
 def _recorder(record_dir: Path, run: EpisodeRun, policy: Policy) -> Any:
     from lbw.record.episode import EpisodeRecorder
 
     path = record_dir / f"{run.spec.id}.rrd"
-    return EpisodeRecorder(path, run.spec.id, run.world, run.route.xy, getattr(policy, "bev", None))
+    bev = getattr(policy, "bev", None)
+    return EpisodeRecorder(path, run.spec.id, run.world, run.route.xy, bev, seed=run.seed)
 
 
 def run_episode(

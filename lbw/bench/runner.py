@@ -27,7 +27,7 @@ from typing import Any
 
 from lbw.artifacts import OMIT_DEFAULT, code_version, config_dict, config_hash, runs_dir
 from lbw.bench.episode import EpisodeResult, Outcome
-from lbw.bench.suites import EpisodeSpec, get_suite, suite_episodes
+from lbw.bench.suites import EpisodeSpec, get_suite, suite_episodes, town_identity
 from lbw.bench.summary import summarize
 from lbw.code_versions import CODE_VERSIONS
 from lbw.control.pid import ControllerConfig
@@ -85,7 +85,7 @@ class BenchConfig:
         identity: dict[str, Any] = {
             "model": model_id,
             "suite": self.suite,
-            "town": self.town_name,
+            "town": town_identity(self.town_name),
             "seed": self.seed,
             "max_seconds": None if self.max_seconds is None else float(self.max_seconds),
         }

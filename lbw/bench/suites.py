@@ -1,6 +1,7 @@
-"""Benchmark suites (PROTOCOL.md): routes, traffic, success and time-out rules.
+"""Benchmark suites (docs/protocol.md): routes, traffic, success and time-out rules.
 
-Routes are data files ``lbw/sim/towns/<Town>.routes.json`` (format ``lbw-routes`` version 1):
+Routes are data files ``lbw/sim/towns/<Town>.routes.json``, or ``<stem>.routes.json`` beside a
+town file of one's own (format ``lbw-routes`` version 1, made by ``lbw routes``, lbw.bench.routes):
 25 start/goal pairs per route set, stored as world poses so they survive builder changes. The
 three NoCrash suites share the ``nocrash`` set (as in NoCrash); ``ob`` has its own; the Town03
 adaptation suites use ``t3-nocrash`` and ``t3-ob``, whose every route passes a held-out maneuver.
@@ -9,19 +10,21 @@ Each route runs under two traffic seeds, so a suite has 50 episodes.
 The ``dev-*`` suites are for development, not for reporting: NoCrash's rules on Town01's own
 ``dev`` routes (the training town) under traffic seeds of their own (10, 11), disjoint from
 every test suite's routes and seeds. Controllers, defaults and model choices are made on them
-(PROTOCOL.md); the Town02 and Town03 suites only produce the reported numbers.
+(docs/protocol.md); the Town02 and Town03 suites only produce the reported numbers.
 """
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from lbw.sim.planner import Route, anchor_at, plan_route
 from lbw.sim.town import Town
-from lbw.sim.town_spec import TOWNS_DIR
+from lbw.sim.town_spec import TOWNS_DIR, town_path
 from lbw.sim.world_types import Traffic
 from lbw.versioned_json import read_versioned
 
@@ -111,19 +114,62 @@ class RouteSpec:
     goal: tuple[float, float, float]
 
 
+def is_town_file(town: str) -> bool:
+    """``town`` names a town file (``path/MyTown.json``) rather than an installed town."""
+    return Path(town).suffix == ".json"
+
+
+def town_label(town: str) -> str:
+    """The name episodes and tables use: an installed town's name, a town file's stem."""
+    return Path(town).stem if is_town_file(town) else town
+
+
 def routes_path(town: str) -> Path:
+    """``lbw/sim/towns/<Town>.routes.json``, or ``<stem>.routes.json`` beside a town file."""
+    if is_town_file(town):
+        return Path(town).with_name(f"{Path(town).stem}.routes.json")
     return TOWNS_DIR / f"{town}.routes.json"
 
 
 def load_routes(town: str, route_set: str) -> list[RouteSpec]:
     path = routes_path(town)
     if not path.exists():
-        raise SuiteError(f"no routes file for town {town!r} (expected {path})")
+        make = f"lbw routes --town {town}"
+        raise SuiteError(f"no routes file for town {town!r} (expected {path}; make it with `{make}`)")
     data = read_versioned(path, ROUTES_FORMAT, ROUTES_VERSION, SuiteError, "route file")
+    recorded = data.get("town_sha256")
+    if recorded is not None and recorded != town_digest(town):
+        raise SuiteError(
+            f"{path} was made for another version of the town file: "
+            f"remake it with `lbw routes --town {town} --redo`"
+        )
     sets = data.get("routes", {})
     if route_set not in sets:
         raise SuiteError(f"{path}: no route set {route_set!r} (has {', '.join(sets)})")
     return [RouteSpec(i, tuple(r["start"]), tuple(r["goal"])) for i, r in enumerate(sets[route_set])]  # type: ignore[arg-type]
+
+
+def town_identity(town: str) -> str:
+    """What names the town in a benchmark's key: an installed town's name; for a town file, its
+    stem and the SHA-256 of the town and routes files, so that results follow the files' content
+    (a moved file keeps them, an edited town or remade routes does not)."""
+    if not is_town_file(town):
+        return town
+    routes = routes_path(town)
+    routes_digest = _file_digest(str(routes.resolve()), routes.stat().st_mtime_ns) if routes.exists() else ""
+    both = hashlib.sha256((town_digest(town) + routes_digest).encode()).hexdigest()
+    return f"{town_label(town)}@{both[:16]}"
+
+
+@lru_cache(maxsize=16)
+def _file_digest(path: str, mtime_ns: int) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def town_digest(town: str) -> str:
+    """SHA-256 of the town file's bytes (cached while the file is unchanged)."""
+    path = town_path(town).resolve()
+    return _file_digest(str(path), path.stat().st_mtime_ns)
 
 
 def route_for(town: Town, spec: RouteSpec) -> Route:
@@ -142,7 +188,7 @@ class EpisodeSpec:
 
     @property
     def id(self) -> str:
-        return f"{self.suite}-{self.town}-r{self.route:02d}-s{self.traffic_seed}"
+        return f"{self.suite}-{town_label(self.town)}-r{self.route:02d}-s{self.traffic_seed}"
 
 
 def suite_episodes(suite: Suite, town: str) -> list[EpisodeSpec]:

@@ -1,4 +1,4 @@
-"""Suite-level aggregates of episode results (PROTOCOL.md: success %, collisions by type,
+"""Suite-level aggregates of episode results (docs/protocol.md: success %, collisions by type,
 time-outs, red lights, km driven, infractions per km)."""
 
 from __future__ import annotations

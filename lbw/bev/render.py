@@ -1,5 +1,5 @@
 """Bird's-eye-view rasteriser: a scene (map + boxes + circles + light states) drawn in any agent's
-frame, with the ego's visibility map in the same grid (DESIGN.md section 2).
+frame, with the ego's visibility map in the same grid (docs/design.md section 2).
 
 Output planes, uint8 0/1, shape ``(8, H, W)``: the 7 BEV channels of :class:`Channel` followed by
 the visibility map (:data:`VISIBILITY`). The map planes come from a world raster of the town made
@@ -202,7 +202,7 @@ class BevRenderer:
     def render(self, pose: np.ndarray, scene: Scene, out: np.ndarray | None = None) -> np.ndarray:
         """``(8, H, W)`` uint8: the 7 channels and the visibility plane (zeros without a polygon)
         of ``scene`` as seen from world ``pose`` ``(3,)``. The viewer's own box must not be in
-        ``scene.boxes`` (DESIGN.md: it is not drawn)."""
+        ``scene.boxes`` (docs/design.md section 2: it is not drawn)."""
         n = self.config.size
         if out is None:
             out = np.zeros((NUM_PLANES, n, n), np.uint8)

@@ -1,6 +1,6 @@
 """The learned agent: the ego's own perception -> BEV -> waypoint network -> PID controller.
 
-At test time the ego sees only what its sensors perceive (DESIGN.md): it casts its LiDAR,
+At test time the ego sees only what its sensors perceive (docs/design.md section 3): it casts its LiDAR,
 detects vehicles and pedestrians with noise, reads the lights it can see, and the BEV is drawn
 from those detections in its own frame, exactly as the ego samples of a collection were. The
 high-level command comes from the route planner. One network call serves every episode that
@@ -28,6 +28,26 @@ from lbw.model.checkpoint import Checkpoint, load_checkpoint
 from lbw.model.waypoint_net import select_command
 from lbw.perception.ego import EgoPerception, perceive, scene
 from lbw.sim.world import World
+
+PERCEPTION_STREAM = 23  # an episode's perception noise: default_rng([policy seed, 23])
+
+
+def perception_rng(seed: int) -> np.random.Generator:
+    """The generator the learned agent's perception draws its noise from in an episode."""
+    return np.random.default_rng([seed, PERCEPTION_STREAM])
+
+
+def perceived_planes(
+    world: World,
+    rng: np.random.Generator,
+    perception: EgoPerception,
+    renderer: BevRenderer,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """What the ego perceives of ``world`` this step (noise drawn from ``rng``), drawn as its
+    ``(8, H, W)`` uint8 planes: the 7 BEV channels and the visibility plane, into ``out``."""
+    seen = perceive(world, rng, perception)
+    return renderer.render(world.pose[0], scene(seen, perception), out)
 
 
 @dataclass
@@ -63,7 +83,7 @@ class LearnedAgent:
         self._renderers: dict[str, BevRenderer] = {}
 
     def start(self, world: World, seed: int) -> AgentState:
-        return AgentState(PidController(self.controller), np.random.default_rng([seed, 23]))
+        return AgentState(PidController(self.controller), perception_rng(seed))
 
     def _renderer(self, world: World) -> BevRenderer:
         name = world.town.name
@@ -73,8 +93,7 @@ class LearnedAgent:
 
     def observe(self, world: World, state: AgentState, out: np.ndarray) -> None:
         """Perceive and render the ego's planes into ``out`` (8, H, W)."""
-        seen = perceive(world, state.rng, self.perception)
-        self._renderer(world).render(world.pose[0], scene(seen, self.perception), out)
+        perceived_planes(world, state.rng, self.perception, self._renderer(world), out)
 
     @torch.inference_mode()
     def predict(self, planes: np.ndarray, speed: np.ndarray, command: np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""LbW and ego samples from a drive (DESIGN.md section 3), and how good the estimates are.
+"""LbW and ego samples from a drive (docs/design.md section 3), and how good the estimates are.
 
 Ego samples: at every frame with ``K`` future waypoints in the same segment, the ego's true pose
 is the viewer, its route command and speed are the conditions, its true future positions the

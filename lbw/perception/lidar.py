@@ -6,7 +6,7 @@ own hit tests); :func:`scan_pymunk` asks pymunk once per ray (``segment_query_fi
 default bounding-box tree) and is the reference it is tested against (benchmarks/lidar_speed.py).
 
 The scan's end points, in ray order, outline the visibility region: the polygon the rays sweep,
-in world coordinates (DESIGN.md: the visibility map is always computed by ray casting from the
+in world coordinates (docs/design.md section 2: the visibility map is always computed by ray casting from the
 ego, in the world).
 """
 

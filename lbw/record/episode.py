@@ -4,8 +4,10 @@
 ``record_dir`` and calls :meth:`EpisodeRecorder.log_step` after the policy acts, before the world
 steps, so a frame holds the world the policy saw, what it perceived (``state.planes``), what it
 decided (``state.waypoints``, the controller's aim and target speed) and the control it sent.
-Policies without those (the expert) record the world, the controls the expert applied and the
-speed. The events of the step that led to a frame (collisions, red lights, ...) are logged at
+Policies that do not perceive (the expert, the oracle) get the ego's perceived BEV and
+visibility drawn here, by the learned agent's perception and renderer without a network, from a
+random stream of the recorder's own: an episode drives the same whether it is recorded or not.
+The events of the step that led to a frame (collisions, red lights, ...) are logged at
 that frame.
 """
 
@@ -16,15 +18,31 @@ from typing import Any
 
 import numpy as np
 
-from lbw.bev.render import BevConfig
+from lbw.bev.render import NUM_PLANES, BevConfig, BevRenderer
+from lbw.control.agent import perceived_planes
+from lbw.perception.ego import EgoPerception
 from lbw.record import streams as s
 from lbw.record.blueprint import episode_blueprint
 from lbw.sim.world import World
 from lbw.sim.world_types import DT
 
 
+class PerceivedPlanes:
+    """The ego's perceived BEV and visibility ``(8, H, W)`` uint8 for a policy that has none."""
+
+    def __init__(self, world: World, bev: BevConfig, seed: int, perception: EgoPerception | None = None):
+        self.perception = perception or EgoPerception()
+        self.renderer = BevRenderer(world.town, bev)
+        self.rng = np.random.default_rng([seed, 29])  # a stream of its own, not the agent's
+        self.out = np.zeros((NUM_PLANES, bev.size, bev.size), np.uint8)
+
+    def __call__(self, world: World) -> np.ndarray:
+        return perceived_planes(world, self.rng, self.perception, self.renderer, self.out)
+
+
 class EpisodeRecorder:
-    """Writes one episode to ``path``; ``route`` ``(P, 2)`` [m] is the ego's route."""
+    """Writes one episode to ``path``; ``route`` ``(P, 2)`` [m] is the ego's route; ``seed`` seeds
+    the perception drawn for policies that do not perceive."""
 
     def __init__(
         self,
@@ -34,10 +52,13 @@ class EpisodeRecorder:
         route: np.ndarray | None = None,
         bev: BevConfig | None = None,
         config: s.RecordConfig | None = None,
+        seed: int = 0,
     ):
         self.path = Path(path)
         self.config = cfg = config or s.RecordConfig()
         self.bev = bev or BevConfig()
+        self._seed = seed
+        self._perceived: PerceivedPlanes | None = None  # made at the first frame without planes
         self.rec = s.open_stream(self.path, episode_id, episode_blueprint(world.town), cfg)
         self._lights, self._light_owner = s.light_strips(world.town, self.bev)
         self.frames = 0  # frames logged
@@ -66,8 +87,10 @@ class EpisodeRecorder:
         s.set_frame(rec, frame, DT)
         self._log_world(world)
         planes = getattr(state, "planes", None)
-        if planes is not None:
-            s.log_planes(rec, s.BEV, s.VISIBILITY_MAP, planes)
+        if planes is None:
+            self._perceived = self._perceived or PerceivedPlanes(world, self.bev, self._seed)
+            planes = self._perceived(world)
+        s.log_planes(rec, s.BEV, s.VISIBILITY_MAP, planes)
         waypoints = getattr(state, "waypoints", None)
         if waypoints is not None and len(waypoints):
             s.log_bev_waypoints(rec, s.BEV_WAYPOINTS, waypoints, self.bev, s.WAYPOINT_COLOR, self.config)

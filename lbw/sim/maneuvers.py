@@ -1,4 +1,4 @@
-"""The Town03 adaptation split (PROTOCOL.md): maneuvers held out of the ego's own driving.
+"""The Town03 adaptation split (docs/protocol.md): maneuvers held out of the ego's own driving.
 
 A maneuver is a junction passage, i.e. a connector lane. Held out: every turn at the five-way
 junction, the roundabout's exits onto its north and east arms, and every turn onto or off a

@@ -2,7 +2,7 @@
 
 The types live in :mod:`lbw.sim.town_types` (re-exported here); a town is built from a town file
 by :func:`lbw.sim.town_builder.build_town`; use :func:`load_town` to get a cached instance.
-Everything is in world metres (DESIGN.md section 2).
+Everything is in world metres (docs/design.md section 2).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The data types of a built town: lanes in lane coordinates, junctions, lights, sidewalks,
 crossings, buildings, and the look-up grid. :mod:`lbw.sim.town_builder` makes them from a town
 file; :mod:`lbw.sim.town` re-exports them with :func:`~lbw.sim.town.load_town`. Everything is in
-world metres (DESIGN.md section 2).
+world metres (docs/design.md section 2).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from lbw.geometry import polyline_lengths
 
 
 class Movement(enum.IntEnum):
-    """What a junction passage does; values equal the high-level commands (DESIGN.md 2)."""
+    """What a junction passage does; values equal the high-level commands (docs/design.md section 2)."""
 
     FOLLOW = 0
     LEFT = 1

@@ -1,6 +1,6 @@
 """Vehicle dynamics: a kinematic bicycle model, vectorised over vehicles.
 
-The pose is the box centre (DESIGN.md: agent frame origin = box centre). Controls are normalised:
+The pose is the box centre (docs/design.md: agent frame origin = box centre). Controls are normalised:
 ``steer`` in [-1, 1] (+ = left) scales the front-wheel angle up to ``max_steer``; ``throttle`` and
 ``brake`` in [0, 1] scale the accelerations ``max_accel`` and ``max_brake``. Speed never goes
 negative (no reverse gear).

@@ -331,7 +331,7 @@ class World:
         return self.collisions.identify(shape)
 
     def route_commands(self) -> np.ndarray:
-        """``(N,)`` int8: each vehicle's route command at its position (DESIGN.md commands)."""
+        """``(N,)`` int8: each vehicle's route command at its position (docs/design.md section 2)."""
         k = np.minimum(np.floor(self.routes.progress).astype(np.int64), self.routes.size - 1)
         return self.routes.command[np.arange(self.n), k]
 

@@ -21,7 +21,7 @@ class Traffic(enum.StrEnum):
     DENSE = "dense"
 
 
-# (vehicles, pedestrians) besides the ego, as NoCrash (PROTOCOL.md)
+# (vehicles, pedestrians) besides the ego, as NoCrash (docs/protocol.md)
 TRAFFIC_COUNTS: dict[str, dict[Traffic, tuple[int, int]]] = {
     "Town01": {Traffic.EMPTY: (0, 0), Traffic.REGULAR: (20, 50), Traffic.DENSE: (100, 250)},
     "Town02": {Traffic.EMPTY: (0, 0), Traffic.REGULAR: (15, 50), Traffic.DENSE: (70, 150)},

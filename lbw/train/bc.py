@@ -1,6 +1,6 @@
 """Waypoint behaviour cloning and the LbW recipe: ``train(cfg, data, *, ...) -> TrainResult``.
 
-Variants (PROTOCOL.md Table 1): ``ego`` learns from the ego's samples only; ``lbw`` adds the
+Variants (docs/protocol.md Table 1): ``ego`` learns from the ego's samples only; ``lbw`` adds the
 watched vehicles' samples; ``lbw-early`` and ``lbw-late`` also see the visibility map (early or
 late fusion). The loss is L1 over the K waypoints of the commanded head. For watched vehicles
 ``watched_loss = min-over-commands`` uses LAV's alternative instead: the smallest L1 over the four
@@ -48,7 +48,7 @@ from lbw.train.refurbish import refurbish
 
 Progress = Callable[[float, str], None]
 # the held-out validation collection: ego samples of 5 minutes of the training town (Town01) in
-# dense traffic, as the training data, under another data seed (PROTOCOL.md: no design choice may
+# dense traffic, as the training data, under another data seed (docs/protocol.md: no design choice may
 # read the test towns; the validation drive was on Town02 before)
 VALIDATION = CollectConfig(drive=DriveConfig(town="Town01", minutes=5.0, seed=100, traffic=Traffic.DENSE))
 
@@ -151,6 +151,9 @@ class TrainResult:
             "model": str(self.checkpoint),
             "variant": m["config"]["variant"],
             "train_samples": m["train_samples"],
+            # a sample budget is rounded up to whole epochs: say what was asked and what was drawn
+            "samples_requested": m["config"]["sample_budget"] if m["config"].get("epochs") is None else None,
+            "samples_trained": m["epochs"] * m["samples_per_epoch"],
             "epochs": m["epochs"],
             "samples_per_s": m["samples_per_s"],
             "wall_s": m["wall_s"],

@@ -87,7 +87,7 @@ def test_the_body_schema_says_exactly_one_of_spec_and_preset_and_neither_null(cl
     assert schema["oneOf"] == [{"required": ["spec"]}, {"required": ["preset"]}]
     props = schema["properties"]
     assert props["spec"] == {"$ref": "#/components/schemas/AblationSpec"}
-    assert props["preset"]["type"] == "string" and props["preset"]["enum"] == ["paper", "quick"]
+    assert props["preset"]["type"] == "string" and props["preset"]["enum"] == ["paper", "small", "quick"]
     assert schema["additionalProperties"] is False
 
 

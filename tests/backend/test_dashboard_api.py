@@ -30,7 +30,8 @@ def test_meta_has_the_choices_presets_and_the_papers_numbers(client) -> None:
     meta = client.get("/api/meta").json()
     assert meta["variants"] == ["ego", "lbw", "lbw-early", "lbw-late"]
     assert {"nc-regular", "nc-dense", "ob", "nc-empty", "t3-ob"} <= set(meta["suites"])
-    assert set(meta["presets"]) == {"quick", "paper"} and meta["presets"]["quick"]["budgets"] == [10.0]
+    assert set(meta["presets"]) == {"quick", "small", "paper"}
+    assert meta["presets"]["quick"]["budgets"] == [10.0]
     assert meta["paper"]["table1"]["ego"]["60"]["nc-regular"] == {"mean": 46, "std": 1}
     assert meta["paper"]["table2"]["lbw-late"]["t3-ob"] == {"mean": 100}
     assert meta["suite_names"]["t3-nc-dense"] == "NC-D" and "properties" in meta["spec_schema"]

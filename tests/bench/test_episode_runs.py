@@ -103,8 +103,8 @@ def test_the_expert_drives_when_no_policy_is_given(sim, monkeypatch) -> None:
 class FakeRecorder:
     made: list[FakeRecorder] = []
 
-    def __init__(self, path, episode_id, world, route_xy, bev) -> None:
-        self.args = (path, episode_id, world, route_xy, bev)
+    def __init__(self, path, episode_id, world, route_xy, bev, seed) -> None:
+        self.args = (path, episode_id, world, route_xy, bev, seed)
         self.steps: list[tuple] = []
         self.closed: list[tuple] = []
         FakeRecorder.made.append(self)
@@ -135,6 +135,7 @@ def test_recorded_episodes_log_every_step_and_name_the_file(sim, recorder, tmp_p
     assert first.args[0] == tmp_path / "nc-unit-Town02-r00-s0.rrd" and first.args[1] == specs[0].id
     assert first.args[2] is sim.worlds[0] and np.array_equal(first.args[3], sim.route.xy)
     assert first.args[4] == "the policy's BEV config"
+    assert first.args[5] == 1000 * specs[0].traffic_seed + specs[0].route  # the episode's own seed
     # before each step: the world, the policy's state and the control it steps with
     assert [(w, s, c[1]) for w, s, c in first.steps] == [(sim.worlds[0], {"world": 0}, k) for k in (1, 2)]
     assert first.closed == [(sim.worlds[0], "success: goal reached at t=0.2 s")]

@@ -40,7 +40,7 @@ def test_route_sets_have_25_plannable_routes(town: str, route_set: str) -> None:
 
 def test_dev_suites_are_town01_and_disjoint_from_every_test_suite() -> None:
     """Development happens on Town01's own routes under traffic seeds no test suite uses, so no
-    dev episode is a test episode (PROTOCOL.md: never tune on the test towns)."""
+    dev episode is a test episode (docs/protocol.md: never tune on the test towns)."""
     dev = [s for s in SUITES.values() if s.name.startswith("dev-")]
     assert {s.name for s in dev} == {"dev-nc-empty", "dev-nc-regular", "dev-nc-dense"}
     test_towns = {s.default_town for s in SUITES.values() if not s.name.startswith("dev-")}
@@ -99,7 +99,8 @@ def test_every_route_is_drivable_by_the_expert(town: str, suite: str) -> None:
 def test_route_file_errors_name_the_file_and_what_is_wrong(tmp_path, monkeypatch) -> None:
     path = tmp_path / "Mine.routes.json"
     monkeypatch.setattr("lbw.bench.suites.routes_path", lambda town: path)
-    with pytest.raises(SuiteError, match=f"no routes file for town 'Mine' \\(expected {path}\\)"):
+    missing = f"no routes file for town 'Mine' \\(expected {path}; make it with `lbw routes --town Mine`\\)"
+    with pytest.raises(SuiteError, match=missing):
         load_routes("Mine", "nocrash")
     path.write_text("{not json")
     with pytest.raises(SuiteError, match=f"{path}: not valid JSON"):

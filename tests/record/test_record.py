@@ -116,10 +116,19 @@ def test_run_episodes_records_each_episode(tmp_path) -> None:
     assert results[0].recording == str(tmp_path / f"{SPEC.id}.rrd")
     info = read_recording(Path(results[0].recording))
     assert info.recording_id == SPEC.id
-    # the expert has no BEV: the world, controls and speed are recorded
-    assert f"/{streams.BEV}" not in info.entities or info.entities[f"/{streams.BEV}"].static
-    assert info.entities[f"/{streams.CONTROLS}"].rows == results[0].steps
-    assert json.dumps(results[0].to_json())
+    # the expert does not perceive: its recording gets the perceived BEV and visibility drawn
+    # for it, one per frame, and the episode drives the same as unrecorded
+    steps = results[0].steps
+    assert info.entities[f"/{streams.CONTROLS}"].rows == steps
+    path = Path(results[0].recording)
+    bev = component_values(path, f"/{streams.BEV}", "SegmentationImage:buffer")
+    vis = component_values(path, f"/{streams.VISIBILITY_MAP}", "SegmentationImage:buffer")
+    assert sorted(bev) == sorted(vis) == list(range(steps))
+    assert any(np.asarray(b).any() for b in bev.values())  # a road at least: not an empty picture
+    plain = run_episodes([SPEC], batch=1, max_seconds=1.0)[0].to_json()
+    assert {k: v for k, v in results[0].to_json().items() if k != "recording"} == {
+        k: v for k, v in plain.items() if k != "recording"
+    }
 
 
 def test_recording_off_imports_nothing_of_the_recorder() -> None:

@@ -227,6 +227,14 @@ def test_cli_train_json_and_errors(data) -> None:
     for key in ("model", "variant", "train_samples", "epochs", "samples_per_s", "wall_s", "val_l1"):
         assert key in summary
     assert summary["variant"] == "ego" and summary["epochs"] == 1 and summary["val_l1"] > 0
+    assert summary["samples_requested"] is None  # epochs given, no sample budget
+    assert summary["samples_trained"] == summary["train_samples"]
+    budget = runner.invoke(app, [*args[:-4], "--samples", "3", "--val", str(data.path), "--json"])
+    assert budget.exit_code == 0, budget.output
+    rounded = json.loads(budget.stdout.strip().splitlines()[-1])
+    per_epoch = rounded["samples_trained"] // rounded["epochs"]
+    assert rounded["samples_requested"] == 3
+    assert rounded["samples_trained"] >= 3 > rounded["samples_trained"] - per_epoch  # whole epochs
     bad = runner.invoke(app, ["train", "--variant", "nope", "--data", str(data.path)])
     assert bad.exit_code == 2 and "unknown variant" in bad.output
     missing = runner.invoke(app, ["train", "--variant", "ego", "--data", "/no/such/dataset"])
