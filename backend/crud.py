@@ -7,11 +7,15 @@ a second job of the same step (another ablation, a retry after a lost worker) ad
 
 from __future__ import annotations
 
+import json
 import logging
+import math
+import threading
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
+from pathlib import Path
 from typing import Any
 
 from pydantic import TypeAdapter
@@ -24,25 +28,38 @@ from backend.errors import InvalidRequest
 from backend.models import (
     TERMINAL,
     Ablation,
+    BenchRef,
     BenchResult,
     BenchResultPublic,
     CellRef,
     ComparisonPublic,
     Dataset,
+    DatasetCounts,
+    DatasetRef,
+    DatasetsPublic,
+    DatasetSummary,
     Episode,
+    EstimationQuality,
     Job,
+    JobDep,
     JobKind,
     JobPublic,
     JobsPublic,
     JobStatus,
     Model,
+    ModelRef,
+    ModelsPublic,
+    ModelSummary,
     ResultCell,
     ResultsPublic,
     row_id,
     utcnow,
 )
 from lbw import pipeline, tables
+from lbw.bench.suites import SUITES
+from lbw.sim.town_types import Movement
 from lbw.stats import Outcomes, paired_difference
+from lbw.steps import VALIDATION_STEP
 
 log = logging.getLogger(__name__)
 
@@ -289,23 +306,32 @@ def reap(session: Session, stale_after_s: float, now: datetime | None = None) ->
 
 
 def record_artifact(session: Session, job: Job, result: dict[str, Any]) -> None:
+    """The step's artifact row, once per key. A dataset's and a model's ``summary`` is the step's
+    result plus ``registry``: what the lists of ``/api/datasets`` and ``/api/models`` show and
+    filter by, read once here from the job and the artifact's ``meta.json`` (a missing or
+    unreadable file leaves out what only it knows)."""
     if job.key is None:
         return
     if job.kind == JobKind.COLLECT and _absent(session, Dataset, job.key):
+        folder = result.get("path") or result.get("dataset")  # a collect step's result names it "dataset"
+        meta = read_meta(Path(folder))[0] if folder else None
+        summary = {**result, "registry": dataset_facts(job.params, meta)}
         digest = result.get("digest")
-        session.add(
-            Dataset(key=job.key, job_id=job.id, path=result.get("path"), digest=digest, summary=result)
-        )
+        session.add(Dataset(key=job.key, job_id=job.id, path=folder, digest=digest, summary=summary))
     elif job.kind == JobKind.TRAIN and _absent(session, Model, job.key):
         variant = job.tags.get("variant") or job.params.get("variant")
+        folder = result.get("path") or _folder_of(result.get("model"))  # "model": its model.pt
+        meta = read_meta(Path(folder))[0] if folder else None
+        deps = _dep_steps(session, [row_id(job)]).get(row_id(job), [])
+        summary = {**result, "registry": model_facts(job.params, deps, meta)}
         session.add(
             Model(
                 key=job.key,
                 job_id=job.id,
                 variant=variant,
-                path=result.get("path"),
+                path=folder,
                 digest=result.get("digest"),
-                summary=result,
+                summary=summary,
             )
         )
     elif job.kind == JobKind.BENCH and _absent(session, BenchResult, job.key):
@@ -438,3 +464,427 @@ def _cell(
         runs=_RUNS_PUBLIC.validate_python(rows),
     )
     return cell, samples
+
+
+# --- the registry: collected datasets and trained models --------------------------------------
+
+META_FILE = "meta.json"
+COMMAND_NAMES = {str(m.value): m.name.lower() for m in Movement}
+"""The high-level commands by their index in ``meta.json`` (``lbw.sim.town_types.Movement``)."""
+_LEGACY_COUNTS = ("ego_samples", "lbw_samples", "lbw_per_ego")
+_LEGACY_ESTIMATION = ("command_accuracy", "speed_mae", "waypoint_ade")
+"""What a collect step's result (``CollectResult.summary``) has of a dataset's counts and
+estimation quality: all a row recorded before ``registry`` existed knows without its file."""
+
+
+def read_meta(folder: Path) -> tuple[dict[str, Any] | None, str | None]:
+    """An artifact folder's ``meta.json``, or ``None`` and why not, in words that never quote
+    the file (missing, unreadable, not JSON, not an object)."""
+    path = folder / META_FILE
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        return None, f"{META_FILE} is missing"
+    except OSError as exc:
+        return None, f"{META_FILE} cannot be read ({exc.strerror or type(exc).__name__})"
+    try:
+        meta = json.loads(raw)
+    except UnicodeDecodeError:
+        return None, f"{META_FILE} is not UTF-8 text"
+    except json.JSONDecodeError as exc:
+        return None, f"{META_FILE} is not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
+    except RecursionError:
+        return None, f"{META_FILE} is nested too deeply to read"
+    if not isinstance(meta, dict):
+        return None, f"{META_FILE} is not a JSON object"
+    return meta, None
+
+
+class MetaCache:
+    """:func:`read_meta` kept per file while its modification time and size stay the same (an
+    artifact's ``meta.json`` is written once; a replaced or damaged one is read again). A
+    missing file is not kept. The dicts it returns are shared: read them, never change them."""
+
+    def __init__(self, max_entries: int = 1024) -> None:
+        self.max_entries = max_entries
+        self._entries: dict[Path, tuple[tuple[int, int], dict[str, Any] | None, str | None]] = {}
+        self._lock = threading.Lock()
+
+    def read(self, folder: Path) -> tuple[dict[str, Any] | None, str | None]:
+        path = folder / META_FILE
+        try:
+            st = path.stat()
+        except OSError:
+            return read_meta(folder)
+        stamp = (st.st_mtime_ns, st.st_size)
+        kept = self._entries.get(path)
+        if kept is not None and kept[0] == stamp:
+            return kept[1], kept[2]
+        meta, error = read_meta(folder)
+        with self._lock:
+            if len(self._entries) >= self.max_entries:
+                self._entries.clear()
+            self._entries[path] = (stamp, meta, error)
+        return meta, error
+
+
+def as_number(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        return None
+    return float(v)
+
+
+def as_int(v: Any) -> int | None:
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, int):
+        return v
+    return int(v) if isinstance(v, float) and v.is_integer() else None
+
+
+def as_str(v: Any) -> str | None:
+    return v if isinstance(v, str) else None
+
+
+def _first(*values: Any) -> Any:
+    return next((v for v in values if v is not None), None)
+
+
+def section(d: Any, *path: str) -> dict[str, Any]:
+    """``d[path[0]][path[1]]...`` when each is an object, else ``{}``."""
+    for name in path:
+        d = d.get(name) if isinstance(d, dict) else None
+    return d if isinstance(d, dict) else {}
+
+
+def numbers_of(d: Any) -> dict[str, float]:
+    """The finite numbers of an object (ints stay ints)."""
+    if not isinstance(d, dict):
+        return {}
+    return {str(k): v for k, v in d.items() if as_number(v) is not None}
+
+
+def _folder_of(checkpoint: Any) -> str | None:
+    return str(Path(checkpoint).parent) if isinstance(checkpoint, str) and checkpoint else None
+
+
+def dataset_facts(params: dict[str, Any], meta: dict[str, Any] | None) -> dict[str, Any]:
+    """What ``/api/datasets`` shows of a collect step without reading its file: its drive (the
+    job's params, else ``meta.json``'s config) and, from ``meta.json``, its counts, estimation
+    quality and dropped samples."""
+    drive = section(meta, "config", "drive")
+    facts: dict[str, Any] = {
+        "town": _first(as_str(params.get("town")), as_str(drive.get("town"))),
+        "minutes": _first(as_number(params.get("minutes")), as_number(drive.get("minutes"))),
+        "seed": _first(as_int(params.get("seed")), as_int(drive.get("seed"))),
+        "traffic": _first(as_str(params.get("traffic")), as_str(drive.get("traffic"))),
+        "held_out": bool(params.get("held_out", drive.get("held_out", False))) if params or drive else None,
+    }
+    if meta is not None:
+        facts["counts"] = numbers_of(meta.get("counts"))
+        facts["estimation"] = numbers_of(meta.get("estimation"))
+        facts["dropped"] = {k: v for k, v in numbers_of(meta.get("dropped")).items() if isinstance(v, int)}
+    return facts
+
+
+def model_facts(
+    params: dict[str, Any], deps: list[tuple[JobKind, str, dict[str, Any]]], meta: dict[str, Any] | None
+) -> dict[str, Any]:
+    """What ``/api/models`` shows and filters by without reading a file: the training step's
+    budget (the minutes of its data, or of its base model's for a fine-tuned one), seed, town,
+    refurbishment and noise (the job's params); the keys of its data, validation data and base
+    model (the steps it waited for; ``meta.json`` when given); and from ``meta.json`` its size and
+    validation ADE / FDE."""
+    data = section(params, "data")
+    init = params.get("init") if isinstance(params.get("init"), dict) else None
+    validate = params.get("validate", True)
+    val = validate if isinstance(validate, dict) else (VALIDATION_STEP.to_dict() if validate else None)
+
+    def dep(kind: JobKind, wanted: dict[str, Any] | None) -> str | None:
+        return next((key for k, key, p in deps if k == kind and p == wanted), None) if wanted else None
+
+    facts: dict[str, Any] = {
+        "budget": as_number(section(init, "data").get("minutes") if init else data.get("minutes")),
+        "seed": as_int(params.get("seed")),
+        "town": as_str(data.get("town")),
+        "refurbish": as_number(params.get("refurbish")),
+        "wp_noise": as_number(params.get("wp_noise")),
+        "fine_tuned": init is not None,
+        "init_key": dep(JobKind.TRAIN, init),
+        "dataset_key": dep(JobKind.COLLECT, data),
+        "val_dataset_key": dep(JobKind.COLLECT, val),
+    }
+    if meta is None:
+        return facts
+    trained_on = section(meta, "dataset")
+    drive = section(trained_on, "config", "drive")
+    config, validation = section(meta, "config"), section(meta, "val")
+    from_meta = {
+        "dataset_key": as_str(trained_on.get("key")),
+        "val_dataset_key": as_str(section(meta, "val_dataset").get("key")),
+        "init_key": as_str(config.get("init")),
+        "town": as_str(drive.get("town")),
+        "seed": as_int(config.get("seed")),
+        "refurbish": as_number(config.get("refurbish")),
+        "parameters": as_int(meta.get("parameters")),
+        "val_ade": as_number(validation.get("ade")),
+        "val_fde": as_number(validation.get("fde")),
+    }
+    facts.update({k: v for k, v in from_meta.items() if v is not None})
+    facts["fine_tuned"] = facts["fine_tuned"] or facts["init_key"] is not None
+    if facts["budget"] is None and not facts["fine_tuned"]:  # data named by its folder
+        facts["budget"] = as_number(drive.get("minutes"))
+    return facts
+
+
+def _dep_steps(session: Session, job_ids: Any) -> dict[int, list[tuple[JobKind, str, dict[str, Any]]]]:
+    """``(kind, key, params)`` of the steps each job waited for; ``job_ids`` a list or a select."""
+    query = (
+        select(JobDep.job_id, Job.kind, Job.key, Job.params)
+        .join(Job, col(Job.id) == col(JobDep.dep_id))
+        .where(col(JobDep.job_id).in_(job_ids), col(Job.key).is_not(None))
+    )
+    out: dict[int, list[tuple[JobKind, str, dict[str, Any]]]] = defaultdict(list)
+    for job_id, kind, key, params in session.execute(query):
+        out[job_id].append((JobKind(kind), key, params or {}))
+    return out
+
+
+def _params_of(session: Session, job_ids: Any) -> dict[int, dict[str, Any]]:
+    query = select(Job.id, Job.params).where(col(Job.id).in_(job_ids))
+    return {job_id: params or {} for job_id, params in session.execute(query)}
+
+
+def _ablations_of(session: Session, table: type[Dataset] | type[Model]) -> dict[str, list[int]]:
+    """The ablations that have each artifact's step (a job of its key)."""
+    query = (
+        select(table.key, Job.ablation_id)
+        .join(Job, col(Job.key) == col(table.key))
+        .where(col(Job.ablation_id).is_not(None))
+        .distinct()
+    )
+    out: dict[str, list[int]] = defaultdict(list)
+    for key, ablation_id in session.execute(query):
+        out[key].append(ablation_id)
+    return {key: sorted(ids) for key, ids in out.items()}
+
+
+def _in_ablation(session: Session, table: type[Dataset] | type[Model], ablation: int) -> Any:
+    get_ablation(session, ablation)  # 404 for an unknown one, as /api/results
+    keys = select(Job.key).where(Job.ablation_id == ablation, col(Job.key).is_not(None))
+    return col(table.key).in_(keys)
+
+
+def dataset_refs(session: Session) -> dict[str, DatasetRef]:
+    """Every dataset row by key, as models name their data."""
+    rows = session.execute(select(Dataset.id, Dataset.key, Dataset.job_id, Dataset.summary)).all()
+    params = _params_of(session, select(Dataset.job_id))
+    out = {}
+    for dataset_id, key, job_id, summary in rows:
+        facts = {**dataset_facts(params.get(job_id, {}), None), **section(summary, "registry")}
+        out[key] = DatasetRef(id=dataset_id, key=key, town=facts.get("town"), minutes=facts.get("minutes"))
+    return out
+
+
+def model_summaries(session: Session, where: Sequence[Any] = ()) -> list[ModelSummary]:
+    """The model rows (``where``: their columns), oldest first, as ``/api/models`` lists them:
+    from the database alone. A row's ``summary.registry`` (recorded when its step finished) has
+    the last word; a row recorded before it existed is described from its job."""
+    rows = (
+        session.execute(select(*sa_inspect(Model).columns).where(*where).order_by(col(Model.id)))
+        .mappings()
+        .all()
+    )
+    if not rows:
+        return []
+    job_ids = select(Model.job_id).where(*where)
+    params, deps = _params_of(session, job_ids), _dep_steps(session, job_ids)
+    datasets, ablations = dataset_refs(session), _ablations_of(session, Model)
+    out = []
+    for row in rows:
+        summary = row["summary"] if isinstance(row["summary"], dict) else {}
+        job_id = row["job_id"]
+        facts = model_facts(params.get(job_id, {}), deps.get(job_id, []), None)
+        facts.update(section(summary, "registry"))
+        key, val_key = facts.get("dataset_key"), facts.get("val_dataset_key")
+        out.append(
+            ModelSummary(
+                id=row["id"],
+                key=row["key"],
+                job_id=job_id,
+                variant=row["variant"],
+                budget=facts.get("budget"),
+                seed=facts.get("seed"),
+                town=facts.get("town"),
+                refurbish=facts.get("refurbish"),
+                wp_noise=facts.get("wp_noise"),
+                fine_tuned=bool(facts.get("fine_tuned")),
+                init_key=facts.get("init_key"),
+                dataset=_dataset_ref(datasets, key),
+                val_dataset=_dataset_ref(datasets, val_key),
+                train_samples=as_int(summary.get("train_samples")),
+                samples_requested=as_int(summary.get("samples_requested")),
+                samples_trained=as_int(summary.get("samples_trained")),
+                epochs=as_int(summary.get("epochs")),
+                samples_per_s=as_number(summary.get("samples_per_s")),
+                wall_s=as_number(summary.get("wall_s")),
+                parameters=facts.get("parameters"),
+                val_l1=as_number(summary.get("val_l1")),
+                val_ade=facts.get("val_ade"),
+                val_fde=facts.get("val_fde"),
+                ablations=ablations.get(row["key"], []),
+                created_at=row["created_at"],
+            )
+        )
+    return out
+
+
+def _dataset_ref(datasets: dict[str, DatasetRef], key: Any) -> DatasetRef | None:
+    """The dataset of ``key``: its row's, or the key alone (data no row describes)."""
+    if not isinstance(key, str):
+        return None
+    return datasets.get(key) or DatasetRef(key=key)
+
+
+@dataclass(frozen=True)
+class ModelFilter:
+    variant: str | None = None
+    budget: float | None = None
+    seed: int | None = None
+    dataset: str | None = None
+    """A dataset's key: the models trained on it."""
+    ablation: int | None = None
+
+
+def list_models(session: Session, f: ModelFilter, *, limit: int = 200, offset: int = 0) -> ModelsPublic:
+    """A page of the models that pass the filter, oldest first, with their number."""
+    where: list[Any] = []
+    if f.variant is not None:
+        where.append(col(Model.variant) == f.variant)
+    if f.ablation is not None:
+        where.append(_in_ablation(session, Model, f.ablation))
+    models = [
+        m
+        for m in model_summaries(session, where)
+        if (f.budget is None or m.budget == f.budget)
+        and (f.seed is None or m.seed == f.seed)
+        and (f.dataset is None or (m.dataset is not None and m.dataset.key == f.dataset))
+    ]
+    return ModelsPublic(data=models[offset : offset + limit], count=len(models))
+
+
+def dataset_summaries(session: Session, where: Sequence[Any] = ()) -> list[DatasetSummary]:
+    """The dataset rows (``where``: their columns), oldest first, as ``/api/datasets`` lists
+    them, from the database alone (see :func:`model_summaries`)."""
+    rows = (
+        session.execute(select(*sa_inspect(Dataset).columns).where(*where).order_by(col(Dataset.id)))
+        .mappings()
+        .all()
+    )
+    if not rows:
+        return []
+    params = _params_of(session, select(Dataset.job_id).where(*where))
+    ablations = _ablations_of(session, Dataset)
+    trained = _model_counts(session)
+    out = []
+    for row in rows:
+        summary = row["summary"] if isinstance(row["summary"], dict) else {}
+        facts = dataset_facts(params.get(row["job_id"], {}), None)
+        facts["counts"] = {k: summary[k] for k in _LEGACY_COUNTS if as_number(summary.get(k)) is not None}
+        facts["estimation"] = {
+            k: summary[k] for k in _LEGACY_ESTIMATION if as_number(summary.get(k)) is not None
+        }
+        facts.update(section(summary, "registry"))
+        dropped = numbers_of(facts.get("dropped"))
+        out.append(
+            DatasetSummary(
+                id=row["id"],
+                key=row["key"],
+                job_id=row["job_id"],
+                town=facts.get("town"),
+                minutes=facts.get("minutes"),
+                seed=facts.get("seed"),
+                traffic=facts.get("traffic"),
+                held_out=facts.get("held_out"),
+                counts=DatasetCounts.model_validate(section(facts, "counts")),
+                estimation=EstimationQuality.model_validate(section(facts, "estimation")),
+                dropped_total=int(sum(dropped.values())) if "dropped" in facts else None,
+                wall_s=as_number(summary.get("wall_s")),
+                bytes=as_int(summary.get("bytes")),
+                model_count=trained.get(row["key"], 0),
+                ablations=ablations.get(row["key"], []),
+                created_at=row["created_at"],
+            )
+        )
+    return out
+
+
+def _model_counts(session: Session) -> dict[str, int]:
+    counts: dict[str, int] = defaultdict(int)
+    for m in model_summaries(session):
+        if m.dataset is not None and m.dataset.key is not None:
+            counts[m.dataset.key] += 1
+    return counts
+
+
+@dataclass(frozen=True)
+class DatasetFilter:
+    town: str | None = None
+    minutes: float | None = None
+    seed: int | None = None
+    ablation: int | None = None
+
+
+def list_datasets(session: Session, f: DatasetFilter, *, limit: int = 200, offset: int = 0) -> DatasetsPublic:
+    """A page of the datasets that pass the filter, oldest first, with their number."""
+    where = [_in_ablation(session, Dataset, f.ablation)] if f.ablation is not None else []
+    datasets = [
+        d
+        for d in dataset_summaries(session, where)
+        if (f.town is None or d.town == f.town)
+        and (f.minutes is None or d.minutes == f.minutes)
+        and (f.seed is None or d.seed == f.seed)
+    ]
+    return DatasetsPublic(data=datasets[offset : offset + limit], count=len(datasets))
+
+
+def models_trained_on(session: Session, key: str) -> list[ModelRef]:
+    return [
+        ModelRef(id=m.id, key=m.key, variant=m.variant, budget=m.budget, seed=m.seed)
+        for m in model_summaries(session)
+        if m.dataset is not None and m.dataset.key == key
+    ]
+
+
+def benches_of_model(session: Session, model: Model) -> list[BenchRef]:
+    """The bench results that drove ``model``, oldest first: those of bench jobs that waited for
+    its training step, and those whose ``model`` is its folder."""
+    benched = select(JobDep.job_id).join(Job, col(Job.id) == col(JobDep.dep_id)).where(Job.key == model.key)
+    by_path = [col(BenchResult.model).endswith(f"/models/{model.key}", autoescape=True)]
+    if model.path:
+        by_path.append(col(BenchResult.model) == model.path)
+    query = (
+        select(BenchResult, Job.params)
+        .outerjoin(Job, col(Job.id) == col(BenchResult.job_id))
+        .where(or_(col(BenchResult.job_id).in_(benched), *by_path))
+        .order_by(col(BenchResult.id))
+    )
+    out = []
+    for result, params in session.execute(query):
+        town = as_str((params or {}).get("town"))
+        if town is None and result.suite in SUITES:
+            town = SUITES[result.suite].default_town
+        out.append(
+            BenchRef(
+                id=row_id(result),
+                key=result.key,
+                table=result.table,
+                suite=result.suite,
+                town=town,
+                seed=result.seed,
+                episodes=result.episodes,
+                success_rate=result.success_rate,
+                created_at=result.created_at,
+            )
+        )
+    return out

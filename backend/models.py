@@ -325,6 +325,249 @@ class EpisodesPublic(SQLModel):
     count: int
 
 
+# --- the registry: collected datasets and trained models --------------------------------------
+
+
+class CodeVersion(SQLModel):
+    """The code that made an artifact (``meta.json`` ``code``)."""
+
+    package: str | None = None
+    commit: str | None = None
+    dirty: bool | None = None
+
+
+class DatasetCounts(SQLModel):
+    """What a collection holds (``meta.json`` ``counts``)."""
+
+    frames: int | None = None
+    segments: int | None = None
+    """Drive segments (the ego is relocated between them)."""
+    detections: int | None = None
+    ego_samples: int | None = None
+    lbw_samples: int | None = None
+    """Samples of watched vehicles (Learning by Watching)."""
+    lbw_per_ego: float | None = None
+    tracks_watched: int | None = None
+    """Distinct tracked vehicles that gave LbW samples."""
+
+
+class EstimationQuality(SQLModel):
+    """How good the LbW estimates are against the simulator's truth (``meta.json``
+    ``estimation``; valid watched samples only)."""
+
+    command_accuracy: float | None = None
+    """0..1: the inferred high-level command is the true one."""
+    speed_mae: float | None = None
+    """[m/s]"""
+    waypoint_ade: float | None = None
+    """[m] mean displacement of the estimated waypoints."""
+    waypoint_fde: float | None = None
+    """[m] displacement of the last waypoint."""
+    pose_error: float | None = None
+    """[m] position error of the watched vehicle's estimated pose."""
+    heading_error_deg: float | None = None
+    bev_iou_visible: float | None = None
+    """Vehicle-channel IoU of the estimated BEV inside the part the ego perceived."""
+    bev_iou_occluded: float | None = None
+    """The same outside it."""
+    bev_iou_samples: int | None = None
+
+
+class DatasetRef(SQLModel):
+    """A dataset as a model names it: ``id`` is the ``/api/datasets/{id}`` row (``None`` when the
+    database has no row of that key)."""
+
+    id: int | None = None
+    key: str | None = None
+    town: str | None = None
+    minutes: float | None = None
+
+
+class ModelRef(SQLModel):
+    """A model as a dataset lists it (``/api/models/{id}``)."""
+
+    id: int
+    key: str
+    variant: str | None = None
+    budget: float | None = None
+    seed: int | None = None
+
+
+class BenchRef(SQLModel):
+    """A bench result of a model (``/api/results/{id}``, its episodes at ``/api/episodes?result=id``)."""
+
+    id: int
+    key: str
+    table: str | None = None
+    suite: str
+    town: str | None = None
+    seed: int | None = None
+    episodes: int = 0
+    success_rate: float | None = None
+    """0..1."""
+    created_at: datetime
+
+
+class DatasetSummary(SQLModel):
+    """A row of ``GET /api/datasets``: what the database holds (no file is read)."""
+
+    id: int
+    key: str
+    job_id: int | None = None
+    town: str | None = None
+    minutes: float | None = None
+    """The collection's length: the budget of the models trained on it."""
+    seed: int | None = None
+    traffic: str | None = None
+    held_out: bool | None = None
+    """Driven on the town's held-out routes (validation and adaptation data)."""
+    counts: DatasetCounts
+    estimation: EstimationQuality
+    dropped_total: int | None = None
+    """Candidate LbW samples dropped (their reasons: ``dropped`` of ``GET /api/datasets/{id}``)."""
+    wall_s: float | None = None
+    bytes: int | None = None
+    model_count: int = 0
+    """Models trained on it."""
+    ablations: list[int] = []
+    """The ablations that have its step."""
+    created_at: datetime
+
+
+class DatasetsPublic(SQLModel):
+    data: list[DatasetSummary]
+    count: int
+
+
+class DatasetPublic(DatasetSummary):
+    """``GET /api/datasets/{id}``: the row and its ``meta.json``."""
+
+    path: str | None = None
+    meta_url: str | None = None
+    """``/api/artifacts/...`` of its ``meta.json``, when the file is there."""
+    recording_url: str | None = None
+    """``/api/artifacts/.../drive.rrd``: the Rerun recording of the drive (``lbw collect --record``)."""
+    dropped: dict[str, int] = {}
+    """Candidate LbW samples dropped, by reason."""
+    causes: dict[str, float] = {}
+    """The braking-cause fractions of the samples (``lbw.data.cause_metrics``; 0..1)."""
+    wall_s_by_stage: dict[str, float] = {}
+    """[s] ``drive``, ``extract``, ``measure``, ``total``."""
+    config: dict[str, Any] | None = None
+    """The collection's config (drive, samples, bev), as ``meta.json`` has it."""
+    code: CodeVersion | None = None
+    models: list[ModelRef] = []
+    """The models trained on it."""
+    meta_error: str | None = None
+    """Why ``meta.json`` could not be read whole (missing, not JSON, a field of another shape);
+    the answer then holds what the database has."""
+
+
+class ValidationMetrics(SQLModel):
+    """The model on the validation data's ego samples (``meta.json`` ``val``)."""
+
+    l1: float | None = None
+    """[m] waypoint L1 of the commanded head."""
+    ade: float | None = None
+    """[m]"""
+    fde: float | None = None
+    """[m]"""
+    samples: int | None = None
+    l1_per_command: dict[str, float] = {}
+    """[m] by command: ``follow``, ``left``, ``right``, ``straight``."""
+
+
+class EpochMetrics(SQLModel):
+    epoch: int
+    train_l1: float | None = None
+    """[m] mean training loss of the epoch."""
+    val_l1: float | None = None
+    """[m] validation L1 after the epoch."""
+
+
+class Refurbishment(SQLModel):
+    """How the LbW labels were refurbished by an ego model (``meta.json`` ``refurbish``)."""
+
+    beta: float | None = None
+    ego_model: str | None = None
+    mean_label_change_m: float | None = None
+
+
+class ModelSummary(SQLModel):
+    """A row of ``GET /api/models``: what the database holds (no file is read)."""
+
+    id: int
+    key: str
+    job_id: int | None = None
+    variant: str | None = None
+    budget: float | None = None
+    """[min] of the data it was trained on (a fine-tuned model: of its base model's data)."""
+    seed: int | None = None
+    """The training seed."""
+    town: str | None = None
+    """The town of its training data."""
+    refurbish: float | None = None
+    wp_noise: float | None = None
+    fine_tuned: bool = False
+    """Fine-tuned from the model ``init_key`` (the Town03 adaptation)."""
+    init_key: str | None = None
+    dataset: DatasetRef | None = None
+    """The data it was trained on."""
+    val_dataset: DatasetRef | None = None
+    """The data its ``val_*`` figures were measured on (``None``: trained without validation)."""
+    train_samples: int | None = None
+    samples_requested: int | None = None
+    """The sample budget asked for (``None``: a number of epochs was, or an older record)."""
+    samples_trained: int | None = None
+    """Samples drawn: the budget rounded up to whole epochs."""
+    epochs: int | None = None
+    samples_per_s: float | None = None
+    wall_s: float | None = None
+    parameters: int | None = None
+    val_l1: float | None = None
+    """[m] on the validation data (``None``: trained without it)."""
+    val_ade: float | None = None
+    val_fde: float | None = None
+    ablations: list[int] = []
+    """The ablations that have its step."""
+    created_at: datetime
+
+
+class ModelsPublic(SQLModel):
+    data: list[ModelSummary]
+    count: int
+
+
+class ModelPublic(ModelSummary):
+    """``GET /api/models/{id}``: the row, its ``meta.json`` and the bench results of it."""
+
+    path: str | None = None
+    meta_url: str | None = None
+    checkpoint_url: str | None = None
+    """``/api/artifacts/.../model.pt``, when the file is there."""
+    config: dict[str, Any] | None = None
+    """The training config (``lbw.train.bc.TrainConfig``), as ``meta.json`` has it."""
+    network: dict[str, Any] | None = None
+    """The network's config (``meta.json`` ``model_config``)."""
+    validation: ValidationMetrics | None = None
+    train_samples_by_source: dict[str, int] = {}
+    """``ego``, ``lbw``."""
+    samples_per_epoch: int | None = None
+    steps: int | None = None
+    device: str | None = None
+    history: list[EpochMetrics] = []
+    loss_curve: list[float] = []
+    """[m] mean training loss over each ``loss_curve_every`` optimizer steps."""
+    loss_curve_every: int = 10
+    refurbishment: Refurbishment | None = None
+    code: CodeVersion | None = None
+    benches: list[BenchRef] = []
+    """The bench results that drove it, oldest first."""
+    meta_error: str | None = None
+    """Why ``meta.json`` could not be read whole (missing, not JSON, a field of another shape);
+    the answer then holds what the database has."""
+
+
 # --- health -----------------------------------------------------------------------------------
 
 

@@ -1,4 +1,5 @@
-"""A cache for the list reads the dashboard polls (``GET /api/jobs``, ``GET /api/results``).
+"""A cache for the list reads the dashboard polls (``GET /api/jobs``, ``GET /api/results``; and
+``GET /api/models``, ``GET /api/datasets``, which read the database alone).
 
 A read costs 10-100 ms of CPU (queries, pydantic, JSON; ``/api/results`` over 1,000 runs is
 the dear one), so 200 simultaneous polls would wait seconds for one another on two busy cores.
@@ -41,6 +42,9 @@ Version = int
 VERSION_QUERIES = {
     "/api/jobs": "PRAGMA data_version",
     "/api/results": f"SELECT n FROM change_counter WHERE topic = '{RESULTS_TOPIC}'",
+    # the model and dataset rows (and the jobs they are described by) have no counter: any commit
+    "/api/models": "PRAGMA data_version",
+    "/api/datasets": "PRAGMA data_version",
 }
 """The cached paths, each with the query whose answer changes whenever the path's answer may."""
 MAX_ENTRIES = 256

@@ -10,6 +10,7 @@ from backend.api.routes import (
     health,
     jobs,
     meta,
+    registry,
     results,
     session,
     thumbnails,
@@ -17,7 +18,7 @@ from backend.api.routes import (
 )
 
 api_router = APIRouter()
-for module in (ablations, jobs, results, episodes, artifacts, meta, thumbnails, viewer):
+for module in (ablations, jobs, results, episodes, registry, artifacts, meta, thumbnails, viewer):
     # with LBW_API_TOKEN set, reads need the token too (backend.read_auth)
     api_router.include_router(module.router, responses=errors(401))
 for module in (health, session):  # open: the liveness check and the sign-in
