@@ -21,7 +21,10 @@ import socket
 import threading
 import time
 import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from multiprocessing import resource_tracker
 from pathlib import Path
 
 from sqlalchemy import Engine
@@ -213,6 +216,9 @@ def process_main(settings: Settings, slots: int) -> None:
     everyone else forever."""
     stop = threading.Event()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C reaches the service, which stops us
+    # blocked since the pool started this process (_sigint_blocked): a Ctrl-C that came while it
+    # was importing is pending, and ignoring it first drops it
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     threading.Thread(target=_stop_when_orphaned, args=(os.getppid(), stop), daemon=True).start()
     _configure_logging()
@@ -233,6 +239,24 @@ def process_main(settings: Settings, slots: int) -> None:
             t.join()
     finally:
         executor.close()
+
+
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT blocked in this thread while a worker process starts. A terminal's Ctrl-C reaches
+    the whole process group, the workers too, and a worker spends its first seconds importing
+    (torch, the pipeline) before ``process_main`` can ignore it: it would die there with a
+    ``KeyboardInterrupt`` traceback. The child inherits the mask through fork and exec, so the
+    signal waits until ``process_main`` ignores it; the service stops the workers itself.
+
+    Only this thread's mask changes: the service's own Ctrl-C still reaches it (another thread
+    takes it, or it waits the few milliseconds of ``start()``)."""
+    resource_tracker.ensure_running()  # launching it unblocks SIGINT in the calling thread
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 @dataclass
@@ -276,7 +300,8 @@ class WorkerPool:
         p = self._ctx.Process(
             target=process_main, args=(self.settings, self._shape[1]), name=f"lbw-worker-{i}"
         )
-        p.start()
+        with _sigint_blocked():
+            p.start()
         log.info("worker process %s started (pid %s)", i, p.pid)
         return p
 

@@ -287,6 +287,7 @@ def test_with_a_token_reads_need_it_too_and_a_browser_signs_in_for_reads_only(en
         assert "HttpOnly" in cookie and "SameSite=strict" in cookie and "s3cret" not in cookie
         assert c.get("/api/jobs").status_code == 200  # the cookie opens reads ...
         assert c.post(f"/api/jobs/{job}/cancel").status_code == 401  # ... and nothing else
+        c.cookies.clear()  # the forged cookie alone (a jar may keep both, and send the real one)
         c.cookies.set("lbw_session", "forged")
         assert c.get("/api/jobs").status_code == 401
         c.cookies.clear()

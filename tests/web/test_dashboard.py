@@ -13,12 +13,14 @@ screenshots of docs/dashboard.md.
 from __future__ import annotations
 
 import json
+import re
 import statistics
 import time
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import numpy as np
 import pytest
@@ -67,6 +69,9 @@ def _cell(page, variant: str, budget: float | None, suite: str):
     return row.locator("td.cell").nth(col).locator("button")
 
 
+# its waits (the tiny ablation's steps, the viewer's start) are sized for a busy machine, and
+# together they outlast the suite's 600 s per test there
+@pytest.mark.timeout(1200)
 def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
     with serve(seeded.runs, seeded.url, workers=2) as url, browser_page() as (page, console):
         # --- results: the seeded means and stds, the paper toggle, filters that persist
@@ -96,6 +101,14 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         assert page.locator("#table1 .paper").count() == 0
         page.check("#toggle-paper")
         assert "paper 24 ± 1" in _cell(page, "ego", 10.0, "nc-regular").locator("..").inner_text()
+        # a cell the paper has no number for says so: the NC-E column, the reference rows, Table 3
+        columns = page.locator("#table1 thead tr").nth(1).locator("th").count()  # 3 budgets x 4 suites
+        scope = "NC-R, NC-D and OB at 10, 30 and 60 min"
+        for row, n, why in [("ego", 3, scope), ("expert", columns, "Expert")]:
+            none = page.locator(f'#table1 tr[data-variant="{row}"] td.cell .paper.none')
+            assert none.count() == n and none.first.inner_text() == "paper —", row
+            assert why in none.first.get_attribute("title"), none.first.get_attribute("title")
+        assert page.locator('#table1 tr[data-variant="ego"] td.cell .paper:not(.none)').count() == 9
         # the screenshot without the recorded expert's NC-E column (its episodes are cut to 5 s)
         page.locator('[data-filter="suite"] input[value=\'"nc-empty"\']').uncheck()
         assert page.locator("#table1 thead tr").nth(1).locator("th").count() == 9
@@ -123,6 +136,8 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         assert page.locator("#table2 tbody tr").count() == 4
         page.click('[data-tab="table3"]')
         assert page.locator("#table3 tbody tr").count() == 2
+        none = page.locator("#table3 td.cell .paper.none")  # the paper toggle is still on
+        assert none.count() == 2 * 3 and "Table 3" in none.first.get_attribute("title")
         page.click('[data-tab="runs"]')
         assert page.locator("#runs-table tbody tr").count() == 4 * 3 * 3 * 3 + 3 + 3 + 1 + 36 + 18
         page.click('[data-tab="table1"]')
@@ -224,19 +239,23 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         assert href.startswith("/api/artifacts/") and href.endswith(".rrd")
         with urllib.request.urlopen(url + href) as r:
             assert r.read(4) == b"RRF2" or r.status == 200
+        outside: list[str] = []  # the viewer talks to our origin only (no telemetry, no release check)
+        page.on("request", lambda r: None if _ours(r.url) else outside.append(r.url))
         first.get_by_role("link", name="Open in viewer").click()
         page.wait_for_selector("#viewer")
         src = page.get_attribute("#viewer", "src")
         assert src.startswith("/api/viewer/?url=") and "api%2Fartifacts" in src
         page.goto(page.url + "&renderer=webgl")
         page.wait_for_selector("#viewer")
-        frame = page.frame_locator("#viewer")
-        frame.locator("canvas").first.wait_for(timeout=120_000)
-        time.sleep(25)  # the wasm compiles, then the recording streams in
+        # the viewer says when it has started (its wasm compiles first: minutes on a busy machine),
+        # then the recording streams in until the town map is on screen
+        page.wait_for_selector('#viewer[data-viewer="ready"]', state="attached", timeout=300_000)
         png = seeded.runs / "viewer.png"
-        page.screenshot(path=str(png))
+        _wait_for_map(page, png, timeout=180)
         shot(page, "dashboard_viewer.png")
-        _assert_map_on_screen(png, page.locator("#viewer").bounding_box())
+        assert not outside, outside
+        blocked = [e for e in console.viewer + console.dashboard if "Content Security Policy" in e]
+        assert not blocked, blocked  # what the viewer tried to send elsewhere and the page refused
         assert not console.dashboard or all(_expected(e) for e in console.dashboard), console.dashboard
         if console.viewer:
             print("viewer console errors:", *console.viewer[:5], sep="\n  ")
@@ -286,8 +305,17 @@ def _expected(error: str) -> bool:
     return "status of 422" in error and "/api/ablations" in error
 
 
-def _assert_map_on_screen(png: Path, box: dict) -> None:
-    """The viewer drew the recording: the town map's road grey fills part of the frame."""
+def _ours(url: str) -> bool:
+    """A request the page may make: to the service on loopback, or data it made itself."""
+    parts = urlsplit(url)
+    return parts.scheme in ("data", "blob", "about") or parts.hostname in ("127.0.0.1", "localhost")
+
+
+ROAD_PIXELS = 2000
+"""The viewer drew the recording when the town map's road grey fills this much of the frame."""
+
+
+def _road_pixels(png: Path, box: dict) -> int:
     import cv2
 
     from lbw.figures import COLORS
@@ -295,5 +323,19 @@ def _assert_map_on_screen(png: Path, box: dict) -> None:
     img = cv2.imread(str(png))  # BGR, as COLORS
     x, y, w, h = (int(box[k]) for k in ("x", "y", "width", "height"))
     region = img[y : y + h, x : x + w].astype(int)
-    road = int((np.abs(region - np.array(COLORS["road"])).sum(-1) <= 12).sum())
-    assert road > 2000, f"only {road} road pixels in the viewer: did the recording load?"
+    return int((np.abs(region - np.array(COLORS["road"])).sum(-1) <= 12).sum())
+
+
+def _wait_for_map(page, png: Path, timeout: float) -> None:
+    """Screenshots until the viewer has drawn the town map; fails at once on the viewer's own
+    error page (a crash, or a recording that would not load)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        page.screenshot(path=str(png))
+        road = _road_pixels(png, page.locator("#viewer").bounding_box())
+        if road > ROAD_PIXELS:
+            return
+        said = page.frame_locator("#viewer").locator("#center_text").text_content() or ""
+        assert not re.search(r"error occurred|has crashed", said), said
+        assert time.monotonic() < deadline, f"only {road} road pixels in the viewer after {timeout:.0f} s"
+        page.wait_for_timeout(2000)

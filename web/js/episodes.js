@@ -176,12 +176,24 @@ export async function renderEpisode(root, { args, query }) {
     location.hash = `#/episode/${id}?${q}`;
   } }, [["", "auto"], ["webgl", "WebGL"], ["webgpu", "WebGPU"]].map(([v, label]) =>
     h("option", { value: v, selected: v === renderer ? "" : null }, label)));
+  // The viewer posts "READY" to its parent once it has started (its index.html); the recording
+  // then streams in. data-viewer on the frame says which: "loading", then "ready".
+  const frame = h("iframe", { class: "viewer-frame", id: "viewer", src, title: `Rerun viewer: ${ep.episode}`,
+    allow: "fullscreen; clipboard-write", "data-viewer": "loading", "aria-busy": "true" });
+  const status = h("span", { class: "muted small", id: "viewer-status", role: "status" },
+    "Starting the viewer (about 40 MB of WebAssembly to compile first)…");
+  const onMessage = (e) => {
+    if (e.source !== frame.contentWindow || e.origin !== location.origin || e.data !== "READY") return;
+    frame.dataset.viewer = "ready";
+    frame.removeAttribute("aria-busy");
+    status.textContent = "";
+  };
+  window.addEventListener("message", onMessage);
   root.append(h("div", { class: "row panel", style: "align-items:center" },
     h("a", { class: "btn ghost", href: ep.recording_url, download: `${ep.episode}.rrd`, id: "download-rrd" }, "Download .rrd"),
     h("a", { class: "btn ghost", href: src, target: "_blank", rel: "noopener" }, "Open the viewer in its own tab"),
     h("div", { class: "cmd" }, h("code", { id: "view-command" }, viewCommand(ep)), copyButton(viewCommand(ep))),
-    h("label", { class: "switch", style: "margin-left:auto" }, "Renderer", select)),
-  h("iframe", { class: "viewer-frame", id: "viewer", src, title: `Rerun viewer: ${ep.episode}`,
-    allow: "fullscreen; clipboard-write" }));
-  return null;
+    status, h("label", { class: "switch", style: "margin-left:auto" }, "Renderer", select)),
+  frame);
+  return { dispose: () => window.removeEventListener("message", onMessage) };
 }

@@ -259,10 +259,21 @@ function cellButton(cell, ctx, title, paper, detail, redraw) {
   return td;
 }
 
-function paperNote(p, withStd = true) {
-  if (!p) return null;
+/** The paper's number under a cell, or a muted "paper —" whose title says why it has none. */
+function paperNote(p, withStd = true, missing = "The paper reports no number for this cell.") {
+  if (!p) return h("span", { class: "paper none", title: missing }, "paper —");
   return h("span", { class: "paper", title: "the paper's published number" },
     `paper ${p.mean}${withStd && p.std !== undefined ? ` ± ${p.std}` : ""}`);
+}
+
+/** What the paper's Table 1 covers, in words: "NC-R, NC-D and OB at 10, 30 and 60 min". */
+function paperTable1Scope(meta) {
+  const byBudget = Object.values(meta.paper.table1);
+  const budgets = [...new Set(byBudget.flatMap((b) => Object.keys(b)))].map(Number).sort((a, b) => a - b);
+  const suites = suiteOrder([...new Set(byBudget.flatMap((b) => Object.values(b).flatMap((c) => Object.keys(c))))],
+    meta.suite_order).map((s) => meta.suite_names[s] || s);
+  const and = (xs) => (xs.length > 1 ? `${xs.slice(0, -1).join(", ")} and ${xs.at(-1)}` : xs.join(""));
+  return `${and(suites)} at ${and(budgets.map(String))} min`;
 }
 
 function sortRows(rows, sort, valueOf) {
@@ -297,7 +308,9 @@ function referenceRows(cells, columns, ctx, detail, redraw, name) {
       h("th", { scope: "row", class: "rowhead", title: ref === "oracle"
         ? "true-route waypoints at the expert's speeds through the learned agent's controller"
         : "the privileged autopilot" }, REFERENCE_NAMES[ref]),
-      columns.map((s) => cellButton(mine.get(s), ctx, `${REFERENCE_NAMES[ref]}, ${name(s)}`, null, detail, redraw)));
+      columns.map((s) => cellButton(mine.get(s), ctx, `${REFERENCE_NAMES[ref]}, ${name(s)}`,
+        ctx.settings.paper ? paperNote(null, true, `The paper has no ${REFERENCE_NAMES[ref]} row.`) : null,
+        detail, redraw)));
   });
 }
 
@@ -316,6 +329,7 @@ function table1(cells, ctx, redraw, detail) {
     return groups.get(`${row.variant}|${b}|${s}`)?.mean ?? null;
   };
   const name = (s) => meta.suite_names[s] || s;
+  const missing = `The paper has no number for this cell: its Table 1 has ${paperTable1Scope(meta)}.`;
   const table = h("table", { id: "table1", "aria-label": "Table 1: success % on Town02 by variant and data budget" },
     h("caption", { class: "sr-only", text: "Table 1, success percent, mean with 95 % CI over episodes and seeds" }),
     h("thead", {},
@@ -328,9 +342,10 @@ function table1(cells, ctx, redraw, detail) {
       sortRows(rows, settings.sort, valueOf).map(({ variant }) => h("tr", { "data-variant": variant },
         h("th", { scope: "row", class: "rowhead" }, meta.variant_names[variant] || variant),
         budgets.map((b) => suites.map((s) => {
-          const p = settings.paper ? (meta.paper.table1[variant] || {})[String(b)]?.[s] : null;
+          const p = (meta.paper.table1[variant] || {})[String(b)]?.[s];
           return cellButton(groups.get(`${variant}|${b}|${s}`), ctx,
-            `${meta.variant_names[variant] || variant}, ${fmtBudget(b)}, ${name(s)}`, paperNote(p), detail, redraw);
+            `${meta.variant_names[variant] || variant}, ${fmtBudget(b)}, ${name(s)}`,
+            settings.paper ? paperNote(p, true, missing) : null, detail, redraw);
         })))),
       referenceRows(refs, budgets.flatMap(() => suites), ctx, detail, redraw, name)));
   return h("div", { class: "table-wrap" }, table);
@@ -356,7 +371,8 @@ function table2(cells, ctx, redraw, detail) {
       sortRows(rows, settings.sort, valueOf).map(({ variant }) => h("tr", { "data-variant": variant },
         h("th", { scope: "row", class: "rowhead" }, meta.variant_names[variant] || variant),
         suites.map((s) => cellButton(groups.get(`${variant}|${s}`), ctx, `${variant}, ${name(s)} Town03`,
-          settings.paper ? paperNote((meta.paper.table2[variant] || {})[s], false) : null, detail, redraw)))),
+          settings.paper ? paperNote((meta.paper.table2[variant] || {})[s], false,
+            "The paper's Table 2 has no number for this cell.") : null, detail, redraw)))),
       referenceRows(refs, suites, ctx, detail, redraw, name)));
   return h("div", { class: "table-wrap" }, table);
 }
@@ -370,7 +386,7 @@ function rowLabel(c, meta) {
 }
 
 function table3(cells, ctx, redraw, detail) {
-  const { meta } = ctx;
+  const { meta, settings } = ctx;
   const t3 = cells.filter((c) => c.table === "table3");
   if (!t3.length) {
     return emptyState("No Table 3 runs match",
@@ -386,8 +402,9 @@ function table3(cells, ctx, redraw, detail) {
     h("thead", {}, h("tr", {}, h("th", { scope: "col", class: "rowhead" }, "Row"),
       suites.map((s) => h("th", { scope: "col", title: s }, name(s))))),
     h("tbody", {}, rows.map((r) => h("tr", {}, h("th", { scope: "row", class: "rowhead" }, rowLabel(r, meta)),
-      suites.map((s) => cellButton(groups.get(`${rowKey(r)}|${s}`), ctx, `${rowLabel(r, meta)}, ${name(s)}`, null, detail,
-        redraw))))));
+      suites.map((s) => cellButton(groups.get(`${rowKey(r)}|${s}`), ctx, `${rowLabel(r, meta)}, ${name(s)}`,
+        settings.paper ? paperNote(null, true, "The dashboard does not have the paper's Table 3 numbers (GET /api/meta "
+          + "serves Tables 1 and 2); lbw ablate prints them beside ours.") : null, detail, redraw))))));
   return h("div", { class: "table-wrap" }, table);
 }
 
