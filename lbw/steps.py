@@ -248,8 +248,15 @@ class TrainStep:
     def artifact_files(self) -> list[Path]:
         return digests.files_under(self.path())
 
-    def run(self, on_progress: Progress | None = None, *, device: str = "auto") -> dict[str, Any]:
-        """Train (its data and validation data must be stored; see ``needs``) or reuse."""
+    def run(
+        self,
+        on_progress: Progress | None = None,
+        *,
+        device: str = "auto",
+        on_curve: Callable[[dict[str, Any]], None] | None = None,
+    ) -> dict[str, Any]:
+        """Train (its data and validation data must be stored; see ``needs``) or reuse;
+        ``on_curve`` gets the training curve as it grows (lbw.train.bc.train)."""
         from lbw.train.bc import train
 
         intact, remade = _check_before_reuse(self, lambda: [self.path()])
@@ -258,7 +265,8 @@ class TrainStep:
         else:
             val = self.val.read() if self.val is not None else None
             cfg, data = self.train_config(), self.data.read()
-            result = train(cfg, data, val=val, device=device, on_progress=on_progress).summary()
+            trained = train(cfg, data, val=val, device=device, on_progress=on_progress, on_curve=on_curve)
+            result = trained.summary()
         return _with_digest(self, result, intact, remade)
 
     def needs(self) -> list[CollectStep | DatasetFolder | TrainStep]:
@@ -416,7 +424,16 @@ def step_from_dict(kind: str, params: Mapping[str, Any]) -> PipelineStep:
         raise ValueError(f"not a valid {kind!r} step: {type(exc).__name__} {exc}") from None
 
 
-def run_step(kind: str, params: Mapping[str, Any], on_progress: Progress | None = None) -> dict[str, Any]:
+def run_step(
+    kind: str,
+    params: Mapping[str, Any],
+    on_progress: Progress | None = None,
+    on_curve: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
     """Run one step here and return its JSON result (a reused artifact returns at once): what a
-    service worker and ``lbw ablate``'s pool call with a job's kind and params."""
-    return step_from_dict(kind, params).run(on_progress)
+    service worker and ``lbw ablate``'s pool call with a job's kind and params. ``on_curve``:
+    a training step's curve as it grows (other steps have none)."""
+    step = step_from_dict(kind, params)
+    if isinstance(step, TrainStep):
+        return step.run(on_progress, on_curve=on_curve)
+    return step.run(on_progress)

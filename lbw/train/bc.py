@@ -47,6 +47,8 @@ from lbw.sim.world_types import Traffic
 from lbw.train.refurbish import refurbish
 
 Progress = Callable[[float, str], None]
+CurveReport = Callable[[dict[str, Any]], None]  # the training curve so far (_curve_so_far)
+CURVE_EVERY = 10  # [steps] a point of the loss curve: the mean loss of this many steps
 # the held-out validation collection: ego samples of 5 minutes of the training town (Town01) in
 # dense traffic, as the training data, under another data seed (docs/protocol.md: no design choice may
 # read the test towns; the validation drive was on Town02 before)
@@ -271,8 +273,10 @@ def train(
     val: StoredDataset | None = None,
     device: str = "auto",
     on_progress: Progress | None = None,
+    on_curve: CurveReport | None = None,
 ) -> TrainResult:
-    """Train (or reuse) the model of ``cfg`` on ``data``; ``val``'s ego samples give ``val_l1``."""
+    """Train (or reuse) the model of ``cfg`` on ``data``; ``val``'s ego samples give ``val_l1``.
+    ``on_curve`` gets the training curve so far (:func:`_fit`) as it grows."""
     key = model_key(cfg, data, val)
     path = model_dir(key)
     if (stored := stored_model(key)) is not None:
@@ -288,13 +292,15 @@ def train(
         raise ValueError(f"dataset {data.path} has no {cfg.variant.source} samples to train on")
     refurbish_meta, progress = None, report
     if cfg.refurbish is not None:
-        refurbish_meta = _refurbish(cfg, data, dataset, val, device, lambda f, m: report(0.3 * f, m))
+        refurbish_meta = _refurbish(
+            cfg, data, dataset, val, device, lambda f, m: report(0.3 * f, m), on_curve
+        )
         progress = lambda f, m: report(0.32 + 0.68 * f, m)  # noqa: E731
     val_set = BevDataset(val, Source.EGO, augment=None, bev=bev) if val is not None else None
     torch.manual_seed(cfg.seed)
     model = _initial_model(cfg, bev).to(dev)
     model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
-    fit = _fit(model, dataset, cfg, dev, val_set, progress)
+    fit = _fit(model, dataset, cfg, dev, val_set, progress, on_curve)
     val_metrics = evaluate(model, val_set, dev) if val_set is not None else None
     n_ego = int((dataset.data.samples.source[dataset.all_rows] == EGO).sum())
     meta: dict[str, Any] = {
@@ -360,9 +366,10 @@ def _refurbish(
     val: StoredDataset | None,
     device: str,
     report: Progress,
+    on_curve: CurveReport | None = None,
 ) -> dict[str, Any]:
     """Steps 1 and 2 of refurbishment: train (or reuse) the ego model, relabel ``dataset``'s
-    LbW samples with it."""
+    LbW samples with it (its curve is reported as the stage "ego model")."""
     assert cfg.refurbish is not None
     ego = train(
         cfg.ego_stage(ego_stage_init(cfg)),
@@ -370,6 +377,7 @@ def _refurbish(
         val=val,
         device=device,
         on_progress=lambda f, m: report(f, f"ego model: {m}"),
+        on_curve=None if on_curve is None else lambda c: on_curve({**c, "stage": "ego model"}),
     )
     dev = resolve_device(device)
     ego_model = load_checkpoint(ego.checkpoint).model.to(dev)
@@ -387,6 +395,7 @@ def _fit(
     dev: torch.device,
     val_set: BevDataset | None,
     progress: Progress,
+    on_curve: CurveReport | None = None,
 ) -> dict[str, Any]:
     """The training loop: Adam with cosine decay over the planned steps, one loader pass per
     epoch (augmentation and subsampling redrawn each). Returns the run's statistics."""
@@ -399,7 +408,8 @@ def _fit(
         return cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * done))
 
     sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine)
-    history, curve = [], []  # per epoch; mean loss per 10 steps
+    history: list[dict[str, Any]] = []  # per epoch
+    curve: list[float] = []  # mean loss per CURVE_EVERY steps
     step, seen, t_train = 0, 0, 0.0
     for epoch in range(epochs):
         dataset.set_epoch(epoch)
@@ -417,8 +427,10 @@ def _fit(
             losses.append(loss.item())
             step += 1
             seen += len(b["speed"])
-            if step % 10 == 0:
-                curve.append(round(float(np.mean(losses[-10:])), 4))
+            if step % CURVE_EVERY == 0:
+                curve.append(round(float(np.mean(losses[-CURVE_EVERY:])), 4))
+                if on_curve is not None:
+                    on_curve(_curve_so_far(curve, history, epochs, total_steps))
             if step % 20 == 0:
                 recent = float(np.mean(losses[-20:]))
                 progress(step / total_steps, f"epoch {epoch + 1}/{epochs} step {step} loss {recent:.3f}")
@@ -427,12 +439,26 @@ def _fit(
         if val_set is not None:
             row["val_l1"] = evaluate(model, val_set, dev)["l1"]
         history.append(row)
+        if on_curve is not None:
+            on_curve(_curve_so_far(curve, history, epochs, total_steps))
     return {
         "epochs": epochs,
         "steps": step,
         "samples_per_s": round(seen / max(t_train, 1e-9), 1),
         "history": history,
         "loss_curve": curve,
+    }
+
+
+def _curve_so_far(curve: list[float], history: list[dict], epochs: int, total_steps: int) -> dict[str, Any]:
+    """What ``on_curve`` gets: copies, so the receiver may keep them while training goes on."""
+    return {
+        "stage": "model",
+        "loss_curve": list(curve),
+        "loss_curve_every": CURVE_EVERY,
+        "history": [dict(row) for row in history],
+        "epochs": epochs,
+        "steps_total": total_steps,
     }
 
 

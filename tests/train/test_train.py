@@ -119,6 +119,26 @@ def test_a_refurbished_model_trains_on_the_refurbished_labels(data, monkeypatch)
     assert np.array_equal(trained_on[others], observed.waypoints[others])
 
 
+def test_the_training_curve_is_reported_as_it_grows(data) -> None:
+    """What a job's live curve shows: each report extends the last, the final one is what the
+    model's meta.json keeps; a refurbished model's ego stage reports as its own stage first."""
+    reports: list[dict] = []
+    cfg = replace(FAST, variant=Variant.LBW_LATE, refurbish=0.5, epochs=2, seed=8)
+    result = train(cfg, data, on_curve=reports.append)
+    stages = [r["stage"] for r in reports]
+    assert stages[0] == "ego model" and stages[-1] == "model"
+    assert stages == sorted(stages)  # the ego stage's reports all come before the model's
+    own = [r for r in reports if r["stage"] == "model"]
+    for before, after in zip(own, own[1:], strict=False):
+        assert after["loss_curve"][: len(before["loss_curve"])] == before["loss_curve"]
+        assert len(after["history"]) >= len(before["history"])
+    assert own[-1]["loss_curve"] == result.meta["loss_curve"] and own[-1]["history"] == result.meta["history"]
+    assert own[-1]["epochs"] == 2 and own[-1]["loss_curve_every"] == 10
+    assert own[-1]["steps_total"] == result.meta["steps"]
+    reports.clear()
+    assert train(cfg, data, on_curve=reports.append).reused and reports == []  # nothing trained
+
+
 def test_refurbished_training_reuses_the_ego_model(data) -> None:
     cfg = replace(FAST, variant=Variant.LBW_LATE, refurbish=0.5, wp_noise=0.5, epochs=1)
     result = train(cfg, data)
