@@ -32,6 +32,7 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from backend import crud, queue
 from backend.core.config import Settings, get_settings
+from backend.curves import write_curve
 from backend.db import init_db, make_engine, write_session
 from backend.executors import Executor, Outcome, Running, make_executor
 from backend.models import Job, JobStatus, row_id
@@ -127,7 +128,7 @@ class Worker:
     def _watch(self, job: Job, running: Running, stop: threading.Event | None) -> Outcome | None:
         """Follow a running job to its outcome; ``None`` when it was given up here (lost, stopping)."""
         job_id, latest, last_beat = row_id(job), None, time.monotonic()
-        node = running.node
+        node, written = running.node, [None]
         while (outcome := running.outcome()) is None:
             latest = running.progress() or latest
             if running.node != node:  # a Ray task says where it landed once it starts
@@ -137,6 +138,7 @@ class Worker:
             self._reap_if_due()  # a busy worker still re-queues the jobs of dead ones
             if time.monotonic() - last_beat >= self.settings.heartbeat_s:
                 last_beat = time.monotonic()
+                self._keep_curve(job_id, running, written)
                 signal_ = self._beat(job_id, latest)
                 if signal_ == queue.Signal.CANCEL:
                     running.kill()
@@ -154,7 +156,19 @@ class Worker:
                 append_log(self._log_path(job_id), "the service stopped: killed and re-queued")
                 return None
             time.sleep(TICK_S)
+        self._keep_curve(job_id, running, written)  # the last report, sent just before the end
         return outcome
+
+    def _keep_curve(self, job_id: int, running: Running, written: list) -> None:
+        """Write the job's training curve beside its log when it changed (backend.curves)."""
+        stages = running.curve() if hasattr(running, "curve") else None
+        if not stages or stages == written[0]:
+            return
+        try:
+            write_curve(self.settings.logs_dir, job_id, stages)
+            written[0] = stages
+        except OSError:
+            log.exception("job %s: writing its curve failed", job_id)
 
     def _beat(
         self,

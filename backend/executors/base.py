@@ -34,6 +34,9 @@ class Running(Protocol):
     def progress(self) -> tuple[float, str] | None:
         """The latest ``(fraction, message)`` reported since the last call, if any."""
 
+    def curve(self) -> list[dict[str, Any]] | None:
+        """The training curve reported so far, one dict per stage (backend.curves), if any."""
+
     def outcome(self) -> Outcome | None:
         """``None`` while the job runs."""
 

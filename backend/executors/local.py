@@ -21,6 +21,7 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
+from backend.curves import merge_stage, throttled_curve
 from backend.executors.base import Outcome
 
 log = logging.getLogger(__name__)
@@ -35,6 +36,7 @@ class LocalRunning:
     def __init__(self, process: mp.process.BaseProcess, conn: Connection) -> None:
         self._process, self._conn = process, conn
         self._latest: tuple[float, str] | None = None
+        self._curve: list[dict[str, Any]] = []
         self._outcome: Outcome | None = None
         self.pid = process.pid
         self.node: str | None = socket.gethostname()
@@ -45,6 +47,8 @@ class LocalRunning:
                 msg = self._conn.recv()
                 if msg[0] == "progress":
                     self._latest = (msg[1], msg[2])
+                elif msg[0] == "curve":
+                    self._curve = merge_stage(self._curve, msg[1])
                 elif msg[0] == "result":
                     self._outcome = Outcome(result=msg[1])
                 else:
@@ -56,6 +60,10 @@ class LocalRunning:
         self._drain()
         latest, self._latest = self._latest, None
         return latest
+
+    def curve(self) -> list[dict[str, Any]] | None:
+        self._drain()
+        return list(self._curve) or None
 
     def outcome(self) -> Outcome | None:
         self._drain()
@@ -138,6 +146,7 @@ def job_main(kind: str, params: dict, conn: Connection, log_path: str, parent: i
             logged[0] = decile
             progress_log.info("%3.0f%% %s", 100 * fraction, message)
 
+    on_curve = throttled_curve(lambda report: conn.send(("curve", report)))
     try:
         import torch
 
@@ -145,7 +154,7 @@ def job_main(kind: str, params: dict, conn: Connection, log_path: str, parent: i
         from lbw.steps import run_step
 
         logging.getLogger("lbw.job").info("running %s step", kind)
-        result = run_step(kind, params, on_progress=on_progress)
+        result = run_step(kind, params, on_progress=on_progress, on_curve=on_curve)
         json.dumps(result)  # must travel as JSON; fail here, with the traceback, if it cannot
         conn.send(("result", result))
     except BaseException as exc:  # noqa: BLE001  (everything becomes the job's error)

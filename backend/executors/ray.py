@@ -17,6 +17,7 @@ import uuid
 from pathlib import Path
 from typing import Any
 
+from backend.curves import merge_stage, throttled_curve
 from backend.errors import ExecutorError
 from backend.executors.base import Outcome
 
@@ -42,10 +43,17 @@ class ProgressBoard:
 
     def __init__(self) -> None:
         self._latest: dict[int, tuple[float, str]] = {}
+        self._curves: dict[int, list[dict[str, Any]]] = {}  # job id -> stages (backend.curves)
         self._where: dict[int, tuple[str, str]] = {}  # job id -> (the attempt's token, where)
 
     def put(self, job_id: int, fraction: float, message: str) -> None:
         self._latest[job_id] = (fraction, message)
+
+    def put_curve(self, job_id: int, report: dict[str, Any]) -> None:
+        self._curves[job_id] = merge_stage(self._curves.get(job_id, []), report)
+
+    def curve(self, job_id: int) -> list[dict[str, Any]]:
+        return self._curves.get(job_id, [])
 
     def started(self, job_id: int, token: str, where: str) -> None:
         self._where[job_id] = (token, where)
@@ -82,7 +90,8 @@ def ray_job(job_id: int, token: str, kind: str, params: dict, board: Any, thread
         torch.set_num_threads(threads)
         from lbw.steps import run_step
 
-        out: dict[str, Any] = {"result": run_step(kind, params, on_progress=on_progress)}
+        on_curve = throttled_curve(lambda report: board.put_curve.remote(job_id, report))
+        out: dict[str, Any] = {"result": run_step(kind, params, on_progress=on_progress, on_curve=on_curve)}
     except Exception as exc:
         out = {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
     finally:
@@ -107,6 +116,12 @@ class RayRunning:
             return None
         self.node = where or self.node
         return latest
+
+    def curve(self) -> list[dict[str, Any]] | None:
+        try:
+            return self._ray.get(self._board.curve.remote(self._job_id), timeout=5) or None
+        except Exception:  # a slow actor only delays the curve
+            return None
 
     def outcome(self) -> Outcome | None:
         if self._outcome is not None:

@@ -53,6 +53,7 @@ def test_every_declared_error_is_answered_and_every_answered_one_declared(client
     answer("GET", "/api/ablations/{ablation_id}", "/api/ablations/999", 404, headers=TOKEN)
     answer("GET", "/api/jobs/{job_id}", "/api/jobs/999", 404, headers=TOKEN)
     answer("GET", "/api/jobs/{job_id}/log", "/api/jobs/999/log", 404, headers=TOKEN)
+    answer("GET", "/api/jobs/{job_id}/curve", "/api/jobs/999/curve", 404, headers=TOKEN)
     answer("POST", cancel, "/api/jobs/999/cancel", 401)
     answer("POST", cancel, "/api/jobs/999/cancel", 404, headers=TOKEN)
     job = client.post(ablations, json={"spec": TINY}, headers=TOKEN).json()["job_id"]

@@ -322,3 +322,33 @@ def test_a_tampered_artifact_is_found_invalidated_and_made_again(runs) -> None:
         assert expert_rate() == 100.0 and json.loads(episode.read_text())["outcome"] == "success"
         others = [j for j in again["jobs"] if j["kind"] != "ablation" and j["id"] != rerun["id"]]
         assert all(_job(client, j["id"])["message"].startswith("cached") for j in others)
+
+
+def test_a_train_jobs_curve_grows_while_it_runs_and_stays_after(runs) -> None:
+    """GET /api/jobs/{id}/curve: the worker keeps the curve the job reports beside its log, so
+    it can be polled while the job runs and read after it ended; a collect job has none."""
+    spec = {**TINY, "sample_budget": 2000}  # ~30 steps: a few curve reports
+    with TestClient(_app(runs, workers=1)) as client:
+        ablation = client.post("/api/ablations", json={"spec": spec}).json()
+        jobs = client.get("/api/jobs", params={"ablation": ablation["id"]}).json()["data"]
+        train = _by_kind(jobs, "train")
+        seen: list[int] = []
+
+        def curve() -> dict:
+            c = client.get(f"/api/jobs/{train['id']}/curve").json()
+            if c["live"] and c["stages"]:
+                seen.append(len(c["stages"][0]["loss_curve"]))
+            return c
+
+        final = _wait(curve, lambda c: c["status"] in FINAL, 300, "the train job")
+        assert final["status"] == "succeeded" and not final["live"]
+        assert seen and seen == sorted(seen)  # polled while it ran, growing
+        (stage,) = final["stages"]
+        meta = json.loads(
+            (Path(_job(client, train["id"])["result"]["model"]).parent / "meta.json").read_text()
+        )
+        assert stage["loss_curve"] == meta["loss_curve"] and stage["stage"] == "model"
+        assert [r["epoch"] for r in stage["history"]] == [r["epoch"] for r in meta["history"]]
+        collect = _by_kind(jobs, "collect")
+        assert client.get(f"/api/jobs/{collect['id']}/curve").json()["stages"] == []
+        assert client.get("/api/jobs/99999/curve").status_code == 404

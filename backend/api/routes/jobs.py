@@ -18,6 +18,7 @@ from backend.api.deps import (
     json_response,
 )
 from backend.api.responses import errors
+from backend.curves import JobCurve, job_curve
 from backend.models import JobKind, JobPublic, JobsPublic, JobStatus
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -42,6 +43,15 @@ def list_jobs(
 @router.get("/{job_id}", responses=errors(404))
 def get_job(job_id: IdPath, session: SessionDep) -> JobPublic:
     return crud.job_public(session, [queue.get(session, job_id)])[0]
+
+
+@router.get("/{job_id}/curve", responses=errors(404))
+def get_curve(job_id: IdPath, session: SessionDep, settings: SettingsDep) -> JobCurve:
+    """A training job's curve: the loss per ``loss_curve_every`` steps and the rows per epoch
+    (train and validation L1) of each stage (a refurbished model's ``"ego model"`` first), as
+    far as the job got; ``live`` while it runs, so a page polls until it is false. Empty
+    ``stages`` for a job that trains nothing."""
+    return job_curve(queue.get(session, job_id), settings.logs_dir)
 
 
 @router.get("/{job_id}/log", response_class=PlainTextResponse, responses=errors(404))
