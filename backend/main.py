@@ -7,9 +7,7 @@ the dashboard (``web/``) at ``/`` when it has an ``index.html``.
 from __future__ import annotations
 
 import gc
-import json
 import logging
-import re
 import socket
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -24,8 +22,6 @@ from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
-from starlette.datastructures import MutableHeaders
-from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 import lbw
 from backend.api.main import api_router
@@ -42,74 +38,6 @@ from backend.worker import WorkerPool
 log = logging.getLogger(__name__)
 
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
-
-VIEWER_PAGE = "/api/viewer/"
-VIEWER_TELEMETRY_HOSTS = ("tel.rerun.io",)
-"""Where the Rerun web viewer sends usage analytics (rerun 0.41: a POST per viewer start, data
-source and recording opened)."""
-VIEWER_OPTIONS = "check_for_updates_on_startup: false, analytics: false,"
-"""Added to the viewer's start options: no release check on api.github.com; ``analytics`` is the
-switch of later viewers (0.41 ignores it, hence :data:`VIEWER_FETCH_GUARD`)."""
-VIEWER_FETCH_GUARD = """<script>
-  // LbW Lab: the viewer's usage analytics are answered here, never sent (rerun 0.41's web viewer
-  // has no option to turn them off; the page's Content Security Policy would refuse them, noisily).
-  (() => {
-    const telemetry = new Set(TELEMETRY_HOSTS), send = window.fetch.bind(window);
-    window.fetch = (what, init) => {
-      const url = new URL(what instanceof Request ? what.url : String(what), location.href);
-      if (!telemetry.has(url.hostname)) return send(what, init);
-      return Promise.resolve(new Response(null, { status: 204 }));
-    };
-  })();
-</script>
-""".replace("TELEMETRY_HOSTS", json.dumps(list(VIEWER_TELEMETRY_HOSTS)))
-_VIEWER_OPTIONS_AT = re.compile(r"(const options = \{)")
-_FIRST_SCRIPT = re.compile(r"<script\b")
-
-
-def quiet_viewer_page(html: str) -> str:
-    """The viewer's page (as backend/api/routes/viewer.py serves it) with its telemetry and its
-    release check off: the guard goes before the viewer's first script, the options into the
-    object the page starts the viewer with. A page without them is returned as it is."""
-    html = _VIEWER_OPTIONS_AT.sub(lambda m: f"{m[1]} {VIEWER_OPTIONS}", html, count=1)
-    at = _FIRST_SCRIPT.search(html)
-    return html if at is None else html[: at.start()] + VIEWER_FETCH_GUARD + html[at.start() :]
-
-
-class QuietViewer:
-    """Pure ASGI middleware: the 200 HTML answer of ``GET /api/viewer/`` through
-    :func:`quiet_viewer_page` (the route is the viewer's; what it serves stays quiet here)."""
-
-    def __init__(self, app: ASGIApp) -> None:
-        self.app = app
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["method"] != "GET" or scope["path"] != VIEWER_PAGE:
-            await self.app(scope, receive, send)
-            return
-        start: Message = {}
-        chunks: list[bytes] = []
-
-        async def rewrite(message: Message) -> None:
-            nonlocal start
-            if message["type"] == "http.response.start":
-                start = message
-                return
-            if message["type"] != "http.response.body":
-                await send(message)
-                return
-            chunks.append(message.get("body", b""))
-            if message.get("more_body", False):
-                return
-            body, headers = b"".join(chunks), MutableHeaders(raw=list(start["headers"]))
-            html = headers.get("content-type", "").startswith("text/html")
-            if start["status"] == 200 and html and "content-encoding" not in headers:
-                body = quiet_viewer_page(body.decode("utf-8")).encode("utf-8")
-                headers["content-length"] = str(len(body))
-            await send({**start, "headers": headers.raw})
-            await send({"type": "http.response.body", "body": body})
-
-        await self.app(scope, receive, rewrite)
 
 
 def create_app(
@@ -164,7 +92,6 @@ def create_app(
     _add_error_handlers(app)
     # the last added runs first: the Host check, then the token, then the read cache, so a kept
     # answer never reaches a request that either would refuse
-    app.add_middleware(QuietViewer)  # innermost: it sees the viewer route's own answer
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     if engine is None:  # tests that pass an in-memory engine read uncached
         app.add_middleware(ReadCache, database=sqlite_file(settings.database_url))

@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import importlib.metadata
 import importlib.util
+import json
 import logging
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -174,6 +176,41 @@ def viewer_url(base: str, recording_url: str, renderer: str | None = None) -> st
     return f"{base.rstrip('/')}/?{urllib.parse.urlencode(query)}"
 
 
+VIEWER_TELEMETRY_HOSTS = ("tel.rerun.io",)
+"""Where the Rerun web viewer sends usage analytics (rerun 0.41: a POST per viewer start, data
+source and recording opened)."""
+VIEWER_OPTIONS = "check_for_updates_on_startup: false, analytics: false,"
+"""Added to the viewer's start options: no release check on api.github.com; ``analytics`` is the
+switch of later viewers (0.41 ignores it, hence :data:`VIEWER_FETCH_GUARD`)."""
+VIEWER_FETCH_GUARD = """<script>
+  // LbW Lab: the viewer's usage analytics are answered here, never sent (rerun 0.41's web viewer
+  // has no option to turn them off; the page's Content Security Policy would refuse them, noisily).
+  (() => {
+    const telemetry = new Set(TELEMETRY_HOSTS), send = window.fetch.bind(window);
+    window.fetch = (what, init) => {
+      const url = new URL(what instanceof Request ? what.url : String(what), location.href);
+      if (!telemetry.has(url.hostname)) return send(what, init);
+      return Promise.resolve(new Response(null, { status: 204 }));
+    };
+  })();
+</script>
+""".replace("TELEMETRY_HOSTS", json.dumps(list(VIEWER_TELEMETRY_HOSTS)))
+_FONT_LINKS = re.compile(r"<link[^>]*https://fonts\.(?:googleapis|gstatic)\.com[^>]*>\s*", re.S)
+_VIEWER_OPTIONS_AT = re.compile(r"(const options = \{)")
+_FIRST_SCRIPT = re.compile(r"<script\b")
+
+
+def quiet_index(html: str) -> str:
+    """The viewer's page as we serve it (``lbw view``, the service's ``/api/viewer/``): offline
+    (no links to font servers) and quiet (telemetry answered in the page, no release check):
+    the guard goes before the viewer's first script, the options into the object the page
+    starts the viewer with. A page without them is returned without them."""
+    html = _FONT_LINKS.sub("", html)
+    html = _VIEWER_OPTIONS_AT.sub(lambda m: f"{m[1]} {VIEWER_OPTIONS}", html, count=1)
+    at = _FIRST_SCRIPT.search(html)
+    return html if at is None else html[: at.start()] + VIEWER_FETCH_GUARD + html[at.start() :]
+
+
 class RecordingServer:
     """The web viewer and ``.rrd`` files from one origin, bound to ``host`` (loopback unless
     asked otherwise). ``recordings`` maps served names to files; a recording is at
@@ -192,10 +229,11 @@ class RecordingServer:
         routes = {
             f"/{n}": self.assets / n for n in VIEWER_FILES + OPTIONAL_FILES if (self.assets / n).is_file()
         }
-        routes["/"] = self.assets / "index.html"
         routes |= {RECORDINGS_PREFIX + urllib.parse.quote(n): Path(p) for n, p in recordings.items()}
+        index = quiet_index((self.assets / "index.html").read_text(encoding="utf-8")).encode("utf-8")
         self.names = list(recordings)
-        handler = type("Handler", (_Handler,), {"routes": routes, "chunk": self.config.chunk})
+        attrs = {"routes": routes, "pages": {"/": index}, "chunk": self.config.chunk}
+        handler = type("Handler", (_Handler,), attrs)
         try:
             self.httpd = ThreadingHTTPServer((host, port), handler)
         except OSError as exc:
@@ -231,6 +269,7 @@ class RecordingServer:
 
 class _Handler(BaseHTTPRequestHandler):
     routes: dict[str, Path] = {}
+    pages: dict[str, bytes] = {}  # answered from memory (the viewer's page, rewritten)
     chunk = 1 << 20
 
     def log_message(self, format: str, *args: object) -> None:  # noqa: A002 (the base's name)
@@ -249,10 +288,24 @@ class _Handler(BaseHTTPRequestHandler):
         self.end_headers()
         return file
 
+    def _page(self) -> bytes | None:
+        page = self.pages.get(urllib.parse.urlsplit(self.path).path)
+        if page is not None:
+            self.send_response(HTTPStatus.OK)
+            self.send_header("Content-Type", CONTENT_TYPES[".html"])
+            self.send_header("Content-Length", str(len(page)))
+            self.send_header("Cache-Control", "no-cache")
+            self.end_headers()
+        return page
+
     def do_HEAD(self) -> None:  # noqa: N802 (http.server's naming)
-        self._file()
+        if self._page() is None:
+            self._file()
 
     def do_GET(self) -> None:  # noqa: N802
+        if (page := self._page()) is not None:
+            self.wfile.write(page)
+            return
         file = self._file()
         if file is None:
             return

@@ -7,11 +7,12 @@ import pytest
 from fastapi.testclient import TestClient
 
 from backend import crud, queue
-from backend.api.routes.viewer import OFFLINE_CSP, offline_index
+from backend.api.routes.viewer import OFFLINE_CSP
 from backend.core.config import Settings
 from backend.db import make_engine, write_session
 from backend.main import create_app
 from backend.models import JobKind
+from lbw.record.viewer import VIEWER_FETCH_GUARD, quiet_index
 
 
 @pytest.fixture
@@ -54,9 +55,12 @@ def test_viewer_page_stays_offline_and_serves_only_its_files(client) -> None:
     html = (
         '<link rel="preconnect" href="https://fonts.googleapis.com" />\n<link\n'
         '  href="https://fonts.googleapis.com/css2?family=Inter" rel="stylesheet"\n/>\n'
-        '<script src="re_viewer.js"></script>'
+        '<script src="re_viewer.js"></script>\n'
+        "<script>const options = { hide_welcome_screen: true };</script>"
     )
-    assert offline_index(html) == '<script src="re_viewer.js"></script>'
+    quiet = quiet_index(html)
+    assert "fonts.g" not in quiet and quiet.startswith(VIEWER_FETCH_GUARD + '<script src="re_viewer.js">')
+    assert "const options = { check_for_updates_on_startup: false, analytics: false," in quiet
     assert "connect-src 'self'" in OFFLINE_CSP
     for name in ("lbw.db", "..%2F..%2Fetc%2Fpasswd", "index.html"):
         assert client.get(f"/api/viewer/{name}").status_code == 404

@@ -195,8 +195,10 @@ def test_viewer_serves_assets_and_recording_on_loopback(episode, request) -> Non
         assert server.httpd.server_address[0] == LOOPBACK
         url = server.url()
         assert url.startswith(f"http://{LOOPBACK}:") and "url=http%3A%2F%2F127.0.0.1" in url
-        with urllib.request.urlopen(server.origin + "/") as r:
-            assert b"re_viewer.js" in r.read()
+        with urllib.request.urlopen(server.origin + "/") as r:  # lbw view's page is quiet too
+            page = r.read().decode()
+            assert "re_viewer.js" in page and "tel.rerun.io" in page and "fonts.googleapis" not in page
+            assert "check_for_updates_on_startup: false" in page
         with urllib.request.urlopen(server.origin + "/re_viewer_bg.wasm") as r:
             assert r.headers["Content-Type"] == "application/wasm" and r.read(4) == b"\0asm"
         with urllib.request.urlopen(f"{server.origin}/recordings/{path.name}") as r:

@@ -2,14 +2,13 @@
 that it opens ``/api/artifacts/...`` recordings without CORS (``?url=<origin>/api/artifacts/x.rrd``).
 
 The files come from :func:`lbw.record.viewer.viewer_assets` (extracted once per rerun version).
-The viewer's ``index.html`` links Google Fonts; those links are dropped, and a Content Security
-Policy keeps the viewer's requests on our origin (it would otherwise send usage analytics to
-``tel.rerun.io``), so the page works offline and talks to nobody else.
+Its page is served as :func:`lbw.record.viewer.quiet_index` rewrites it (no font servers, its
+usage analytics answered in the page, no release check), and a Content Security Policy keeps
+any other request on our origin, so the page works offline and talks to nobody else.
 """
 
 from __future__ import annotations
 
-import re
 from functools import lru_cache
 from pathlib import Path
 
@@ -20,7 +19,6 @@ from backend.errors import ExecutorError, NotFound
 
 router = APIRouter(prefix="/viewer", tags=["viewer"])
 
-_EXTERNAL = re.compile(r"<link[^>]*https://fonts\.(?:googleapis|gstatic)\.com[^>]*>\s*", re.S)
 OFFLINE_CSP = "connect-src 'self' blob: data:; font-src 'self' data:; img-src 'self' blob: data:"
 """Fetches, fonts and images from our origin only; scripts and wasm as the viewer ships them."""
 MEDIA_TYPES = {".js": "text/javascript", ".wasm": "application/wasm", ".ico": "image/x-icon"}
@@ -36,11 +34,6 @@ def _assets() -> Path:
         raise ExecutorError(f"the Rerun web viewer is unavailable: {exc}") from exc
 
 
-def offline_index(html: str) -> str:
-    """The viewer's page without its links to font servers."""
-    return _EXTERNAL.sub("", html)
-
-
 @router.get("", include_in_schema=False)
 def viewer_root() -> RedirectResponse:
     return RedirectResponse("/api/viewer/")
@@ -49,9 +42,11 @@ def viewer_root() -> RedirectResponse:
 @router.get("/", response_class=HTMLResponse, include_in_schema=False)
 def viewer_index() -> HTMLResponse:
     """The viewer; ``?url=`` names the recording (``&renderer=webgl`` without a GPU)."""
+    from lbw.record.viewer import quiet_index
+
     html = (_assets() / "index.html").read_text(encoding="utf-8")
     headers = {"Cache-Control": "no-cache", "Content-Security-Policy": OFFLINE_CSP}
-    return HTMLResponse(offline_index(html), headers=headers)
+    return HTMLResponse(quiet_index(html), headers=headers)
 
 
 @router.get("/{name}", include_in_schema=False)
