@@ -35,6 +35,9 @@ def test_meta_has_the_choices_presets_and_the_papers_numbers(client) -> None:
     assert meta["presets"]["quick"]["budgets"] == [10.0]
     assert meta["paper"]["table1"]["ego"]["60"]["nc-regular"] == {"mean": 46, "std": 1}
     assert meta["paper"]["table2"]["lbw-late"]["t3-ob"] == {"mean": 100}
+    study = meta["paper"]["table3"]
+    assert (study["variant"], study["budget"]) == ("lbw-late", 60.0)
+    assert study["rows"]["refurbished"]["nc-regular"] == {"mean": 80, "std": 1}
     assert meta["suite_names"]["t3-nc-dense"] == "NC-D" and "properties" in meta["spec_schema"]
 
 

@@ -136,8 +136,9 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         assert page.locator("#table2 tbody tr").count() == 4
         page.click('[data-tab="table3"]')
         assert page.locator("#table3 tbody tr").count() == 2
-        none = page.locator("#table3 td.cell .paper.none")  # the paper toggle is still on
-        assert none.count() == 2 * 3 and "Table 3" in none.first.get_attribute("title")
+        paper = page.locator("#table3 td.cell .paper")  # the toggle is still on: the paper's Table 3
+        assert paper.count() == 2 * 3 and page.locator("#table3 td.cell .paper.none").count() == 0
+        assert "paper 64 ± 0" in page.locator("#table3 tbody tr").first.inner_text()  # noisy, NC-R
         page.click('[data-tab="runs"]')
         assert page.locator("#runs-table tbody tr").count() == 4 * 3 * 3 * 3 + 3 + 3 + 1 + 36 + 18
         page.click('[data-tab="table1"]')

@@ -403,9 +403,23 @@ function table3(cells, ctx, redraw, detail) {
       suites.map((s) => h("th", { scope: "col", title: s }, name(s))))),
     h("tbody", {}, rows.map((r) => h("tr", {}, h("th", { scope: "row", class: "rowhead" }, rowLabel(r, meta)),
       suites.map((s) => cellButton(groups.get(`${rowKey(r)}|${s}`), ctx, `${rowLabel(r, meta)}, ${name(s)}`,
-        settings.paper ? paperNote(null, true, "The dashboard does not have the paper's Table 3 numbers (GET /api/meta "
-          + "serves Tables 1 and 2); lbw ablate prints them beside ours.") : null, detail, redraw))))));
+        settings.paper ? paperNote(paperTable3(meta, r, s), true, paperTable3Missing(meta)) : null, detail, redraw))))));
   return h("div", { class: "table-wrap" }, table);
+}
+
+/** The paper's Table 3 number of a row's suite: its study is one variant at one budget, a row
+ * with noise and one refurbished. */
+function paperTable3(meta, row, suite) {
+  const study = meta.paper.table3;
+  if (row.variant !== study.variant || row.budget !== study.budget || !row.wp_noise) return null;
+  return (study.rows[row.refurbish === null ? "noisy" : "refurbished"] || {})[suite] || null;
+}
+
+function paperTable3Missing(meta) {
+  const study = meta.paper.table3;
+  const variant = meta.variant_names[study.variant] || study.variant;
+  return `The paper's Table 3 has ${variant} at ${study.budget} min with waypoint noise, with and without `
+    + "refurbishment, on NC-R, NC-D, OB and the Town03 suites only.";
 }
 
 // --- paired comparisons --------------------------------------------------------------------------

@@ -7,10 +7,11 @@ from typing import Any
 
 from fastapi import APIRouter
 
+from lbw.ablation import NoiseStudy
 from lbw.bench.suites import SUITES
 from lbw.pipeline import PRESETS, TOWN02_SUITES, TOWN03_SUITES, AblationSpec
 from lbw.sim.world_types import Traffic
-from lbw.tables import PAPER_TABLE1, PAPER_TABLE2, SUITE_NAMES, SUITE_ORDER, VARIANT_NAMES
+from lbw.tables import PAPER_TABLE1, PAPER_TABLE2, PAPER_TABLE3, SUITE_NAMES, SUITE_ORDER, VARIANT_NAMES
 from lbw.train.bc import Variant
 
 router = APIRouter(prefix="/meta", tags=["meta"])
@@ -44,5 +45,11 @@ def meta() -> dict[str, Any]:
                 for v, by_budget in PAPER_TABLE1.items()
             },
             "table2": {v: {s: {"mean": m} for s, m in cells.items()} for v, cells in PAPER_TABLE2.items()},
+            # the paper's noise study: one variant and budget, its rows with and without refurbishment
+            "table3": {
+                "variant": NoiseStudy().variant.value,
+                "budget": NoiseStudy().budget,
+                "rows": {row: _cells(cells) for row, cells in PAPER_TABLE3.items()},
+            },
         },
     }
