@@ -10,8 +10,8 @@ class ServiceError(Exception):
 class NotFound(ServiceError):
     """An id that names no row (HTTP 404)."""
 
-    def __init__(self, what: str, ident: object) -> None:
-        super().__init__(f"{what} {ident} not found")
+    def __init__(self, what: str, ident: object, why: str | None = None) -> None:
+        super().__init__(f"{what} {ident} not found" + (f": {why}" if why else ""))
         self.what = what
         self.ident = ident
 

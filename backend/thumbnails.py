@@ -88,3 +88,24 @@ def thumbnail(runs_dir: Path, recording: Path, town_name: str, outcome: str) -> 
         tmp.write_bytes(render(recording, town_name, outcome))
         tmp.replace(path)
     return path
+
+
+def dataset_figure(runs_dir: Path, folder: Path) -> Path:
+    """The cached Fig. 2 of the dataset in ``folder`` (lbw.figures_bev.dataset_figure), made on
+    first request; named by the folder and its data file's size and modification time. A
+    ``ValueError`` (a drive without a watched car) or ``DatasetError`` says why there is none."""
+    from lbw.data.store import DATA_FILE, read_dataset
+    from lbw.figures_bev import dataset_figure as draw
+
+    st = (folder / DATA_FILE).stat()
+    digest = hashlib.sha1(f"{folder.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode()).hexdigest()[:20]
+    path = runs_dir / "cache" / "figures" / f"dataset-{digest}.png"
+    if not path.is_file():
+        ok, png = cv2.imencode(".png", draw(read_dataset(folder)))
+        if not ok:
+            raise ValueError("the figure could not be encoded as PNG")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_bytes(png.tobytes())
+        tmp.replace(path)
+    return path

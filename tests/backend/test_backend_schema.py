@@ -67,6 +67,7 @@ def test_every_declared_error_is_answered_and_every_answered_one_declared(client
     answer("GET", "/api/models/{model_id}", "/api/models/999", 404, headers=TOKEN)
     answer("GET", "/api/datasets", "/api/datasets?ablation=999", 404, headers=TOKEN)
     answer("GET", "/api/datasets/{dataset_id}", "/api/datasets/999", 404, headers=TOKEN)
+    answer("GET", "/api/datasets/{dataset_id}/figure.png", "/api/datasets/999/figure.png", 404, headers=TOKEN)
     answer("GET", "/api/artifacts/{path}", "/api/artifacts/no/such.json", 404, headers=TOKEN)
     answer("GET", "/api/episodes/{episode_id}/thumbnail", "/api/episodes/999/thumbnail", 404, headers=TOKEN)
     answer("POST", "/api/session", "/api/session", 401, json={"token": "wrong"})

@@ -15,10 +15,11 @@ from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 from fastapi import APIRouter, Query, Response
+from fastapi.responses import FileResponse
 from pydantic import ValidationError
 from sqlmodel import Session, SQLModel, col
 
-from backend import crud
+from backend import crud, thumbnails
 from backend.api.deps import (
     SQL_INT_MAX,
     IdPath,
@@ -32,6 +33,7 @@ from backend.api.deps import (
 from backend.api.responses import errors
 from backend.api.routes.episodes import recording_url
 from backend.db import get_row
+from backend.errors import NotFound
 from backend.models import (
     CodeVersion,
     Dataset,
@@ -194,6 +196,30 @@ def get_dataset(dataset_id: IdPath, session: SessionDep, settings: SettingsDep) 
             "meta_error": "; ".join(problems) or None,
         }
     )
+
+
+@router.get(
+    "/datasets/{dataset_id}/figure.png",
+    tags=["datasets"],
+    response_class=FileResponse,
+    responses=errors(404),
+)
+def dataset_figure(dataset_id: IdPath, session: SessionDep, settings: SettingsDep) -> FileResponse:
+    """The paper's Fig. 2 for a frame of the dataset: the ego's LiDAR and detections, its BEV
+    with the visibility map and waypoints, a watched car's estimated BEV with its waypoints (from
+    the stored drive alone; made on first request, then cached). 404 when the dataset's files
+    are gone or its drive watched no car."""
+    from lbw.data.store import DATA_FILE, DatasetError
+
+    row = get_row(session, Dataset, dataset_id, "dataset")
+    folder = _folder(settings.runs_dir, "datasets", row.key, row.path)
+    if not (folder / DATA_FILE).is_file():
+        raise NotFound("data of dataset", dataset_id)
+    try:
+        path = thumbnails.dataset_figure(settings.runs_dir, folder)
+    except (DatasetError, ValueError, KeyError) as exc:
+        raise NotFound("figure of dataset", dataset_id, str(exc)) from None
+    return FileResponse(path, media_type="image/png", headers={"Cache-Control": "max-age=3600"})
 
 
 def _dataset_meta(meta: dict[str, Any], problems: list[str]) -> dict[str, Any]:
