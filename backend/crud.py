@@ -50,6 +50,7 @@ from backend.models import (
     ModelRef,
     ModelsPublic,
     ModelSummary,
+    PairedRunsPublic,
     ResultCell,
     ResultsPublic,
     row_id,
@@ -58,7 +59,7 @@ from backend.models import (
 from lbw import pipeline, tables
 from lbw.bench.suites import SUITES
 from lbw.sim.town_types import Movement
-from lbw.stats import Outcomes, paired_difference
+from lbw.stats import Outcomes, excludes_zero, paired_difference
 from lbw.steps import VALIDATION_STEP
 
 log = logging.getLogger(__name__)
@@ -438,6 +439,29 @@ def results_table(session: Session, f: ResultFilter) -> ResultsPublic:
         if (diff := _paired(samples[a], samples[b])) is not None
     ]
     return ResultsPublic(cells=cells, count=len(cells), comparisons=comparisons)
+
+
+def paired_runs(session: Session, a: BenchResult, b: BenchResult) -> PairedRunsPublic:
+    """Run ``a`` minus run ``b`` over their shared episodes (each run one sample set)."""
+    outcomes: dict[int, dict[str, bool]] = {row_id(a): {}, row_id(b): {}}
+    episodes = select(Episode.result_id, Episode.episode, Episode.outcome).where(
+        col(Episode.result_id).in_(list(outcomes))
+    )
+    for result_id, episode, outcome in session.execute(episodes):
+        outcomes[result_id][episode] = outcome == "success"
+    diff = _paired(Outcomes.from_seeds([outcomes[row_id(a)]]), Outcomes.from_seeds([outcomes[row_id(b)]]))
+    if diff is None:
+        return PairedRunsPublic(
+            a=row_id(a), b=row_id(b), diff=None, ci95=None, episodes=0, excludes_zero=False
+        )
+    return PairedRunsPublic(
+        a=row_id(a),
+        b=row_id(b),
+        diff=diff["diff"],
+        ci95=diff["ci95"],
+        episodes=diff["episodes"],
+        excludes_zero=excludes_zero(diff["ci95"]),
+    )
 
 
 def _paired(a: Outcomes | None, b: Outcomes | None) -> dict[str, Any] | None:

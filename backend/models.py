@@ -248,6 +248,20 @@ class ResultCell(CellRef):
     runs: list[BenchResultPublic]
 
 
+class PairedRunsPublic(SQLModel):
+    """``GET /api/results/{a}/paired/{b}``: run A's success minus run B's over the episodes both
+    ran, with the paired bootstrap CI (``lbw.stats.paired_difference``, one seed each)."""
+
+    a: int
+    b: int
+    diff: float | None
+    """[percentage points]; None when the two runs share no episode."""
+    ci95: list[float] | None
+    episodes: int
+    """Episodes both ran (by episode id: route and traffic seed)."""
+    excludes_zero: bool
+
+
 class ComparisonPublic(SQLModel):
     """A paired difference A - B of two cells over the episodes both ran (``lbw.tables``)."""
 
@@ -447,6 +461,9 @@ class DatasetPublic(DatasetSummary):
     """``/api/artifacts/...`` of its ``meta.json``, when the file is there."""
     recording_url: str | None = None
     """``/api/artifacts/.../drive.rrd``: the Rerun recording of the drive (``lbw collect --record``)."""
+    figure_url: str | None = None
+    """``/api/datasets/{id}/figure.png`` (the paper's Fig. 2 for one of its frames), when its
+    data file is there."""
     dropped: dict[str, int] = {}
     """Candidate LbW samples dropped, by reason."""
     causes: dict[str, float] = {}

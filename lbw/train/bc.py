@@ -154,7 +154,7 @@ class TrainResult:
             "variant": m["config"]["variant"],
             "train_samples": m["train_samples"],
             # a sample budget is rounded up to whole epochs: say what was asked and what was drawn
-            "samples_requested": m["config"]["sample_budget"] if m["config"].get("epochs") is None else None,
+            "samples_requested": None if m["config"].get("epochs") else m["config"].get("sample_budget"),
             "samples_trained": m["epochs"] * m["samples_per_epoch"],
             "epochs": m["epochs"],
             "samples_per_s": m["samples_per_s"],

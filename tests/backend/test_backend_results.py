@@ -124,6 +124,23 @@ def test_comparisons_are_paired_over_shared_episodes(client, engine) -> None:
     assert late["diff"] == round(100 * (5 / 6 - 2 / 6), 1)
 
 
+def test_two_runs_are_compared_over_the_episodes_both_ran(client, engine) -> None:
+    """GET /api/results/{a}/paired/{b}: two models' benches side by side (the Compare page)."""
+    _record(engine, _tags("lbw-late", 0), {k: 1 for k in range(20)})
+    _record(engine, _tags("ego", 0), {**{k: 0 for k in range(10)}, **{k: 1 for k in range(10, 25)}})
+    _record(engine, _tags("ego", 0, suite="ob"), {0: 1})
+    paired = client.get("/api/results/1/paired/2").json()
+    expected = paired_difference(
+        Outcomes.from_seeds([{_episode(k, 1)["episode"]: True for k in range(20)}]),
+        Outcomes.from_seeds([{_episode(k, 1)["episode"]: k >= 10 for k in range(20)}]),
+    )
+    assert paired["diff"] == expected["diff"] == 50.0 and paired["ci95"] == expected["ci95"]
+    assert paired["episodes"] == 20 and paired["excludes_zero"] is True  # episodes 20-24: ego's alone
+    apart = client.get("/api/results/1/paired/3").json()  # another suite: no episode in common
+    assert apart["diff"] is None and apart["episodes"] == 0 and not apart["excludes_zero"]
+    assert client.get("/api/results/1/paired/99").status_code == 404
+
+
 def test_results_without_episodes_have_no_interval(client, engine) -> None:
     with write_session(engine) as s:
         for seed, rate in ((0, 0.5), (1, 0.7)):

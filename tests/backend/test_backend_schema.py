@@ -61,6 +61,7 @@ def test_every_declared_error_is_answered_and_every_answered_one_declared(client
     answer("POST", cancel, f"/api/jobs/{job}/cancel", 409, headers=TOKEN)  # already cancelled
     answer("POST", cancel, f"/api/jobs/{job}/cancel", 413, content=HUGE, headers={**TOKEN, **JSON})
     answer("GET", "/api/results/{result_id}", "/api/results/999", 404, headers=TOKEN)
+    answer("GET", "/api/results/{a_id}/paired/{b_id}", "/api/results/999/paired/998", 404, headers=TOKEN)
     answer("GET", "/api/results", "/api/results?ablation=999", 404, headers=TOKEN)
     answer("GET", "/api/episodes", "/api/episodes?result=999", 404, headers=TOKEN)
     answer("GET", "/api/models", "/api/models?ablation=999", 404, headers=TOKEN)

@@ -71,8 +71,9 @@ def test_a_stored_model_needs_its_meta_and_its_weights(tmp_path, monkeypatch) ->
 
 def test_the_summary_of_a_trained_model(tmp_path) -> None:
     meta = {
-        "config": {"variant": "lbw"},
+        "config": {"variant": "lbw", "sample_budget": 15},
         "train_samples": 10,
+        "samples_per_epoch": 8,
         "epochs": 2,
         "samples_per_s": 5.5,
         "wall_s": 1.25,
@@ -83,6 +84,8 @@ def test_the_summary_of_a_trained_model(tmp_path) -> None:
         "model": str(tmp_path / "model.pt"),
         "variant": "lbw",
         "train_samples": 10,
+        "samples_requested": 15,  # the budget, rounded up to 2 whole epochs of 8
+        "samples_trained": 16,
         "epochs": 2,
         "samples_per_s": 5.5,
         "wall_s": 1.25,
@@ -93,6 +96,8 @@ def test_the_summary_of_a_trained_model(tmp_path) -> None:
     no_val = {k: v for k, v in meta.items() if k != "code"} | {"val": None}
     summary = TrainResult(tmp_path, no_val, reused=True).summary()
     assert summary["val_l1"] is None and summary["code"] is None and summary["reused"] is True
+    epochs_given = meta | {"config": {"variant": "lbw", "epochs": 2}}
+    assert TrainResult(tmp_path, epochs_given, reused=False).summary()["samples_requested"] is None
 
 
 def test_devices(monkeypatch) -> None:

@@ -107,7 +107,7 @@ def test_a_refurbished_model_trains_on_relabelled_samples_after_its_ego_model(fa
     )
     fit = bc._fit
 
-    def spy(model, dataset, c, dev, val_set, progress):  # what the loop reports, at half way
+    def spy(model, dataset, c, dev, val_set, progress, on_curve=None):  # what the loop reports, at half way
         progress(0.5, f"{c.variant} halfway")
         return fit(model, dataset, c, dev, val_set, progress)
 
@@ -152,7 +152,7 @@ def test_the_network_trains_on_the_device_channels_last(fake_data, monkeypatch) 
     CPU memory back so it can be written."""
     seen: list = []
 
-    def skip(model, dataset, cfg, dev, val_set, progress):
+    def skip(model, dataset, cfg, dev, val_set, progress, on_curve=None):
         weight = model.bev_backbone[0][0].weight
         seen.append((weight.device, dev, weight.is_contiguous(memory_format=torch.channels_last), val_set))
         model.to_empty(device="cpu")

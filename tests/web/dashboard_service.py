@@ -305,3 +305,182 @@ def shot(page, name: str, **kwargs) -> None:
     if SHOTS:
         Path(SHOTS).mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(Path(SHOTS) / name), **kwargs)
+
+
+# --- the registry: datasets and models (tests/web/test_dashboard_registry.py) ---------------------
+
+REGISTRY_DATASETS = {
+    # name: drive params, (ego, lbw) samples, estimation quality changes, a drive recording
+    "d10": ({"town": "Town01", "minutes": 10.0, "seed": 0, "traffic": "dense"}, (6000, 15000), {}, True),
+    "d1": (
+        {"town": "Town01", "minutes": 1.0, "seed": 0, "traffic": "dense"},
+        (600, 1400),
+        {"speed_mae": 0.34},
+        False,
+    ),
+    "val": (
+        {"town": "Town01", "minutes": 5.0, "seed": 100, "traffic": "dense", "held_out": True},
+        (3000, 7600),
+        {"command_accuracy": 0.9},
+        False,
+    ),
+}
+REGISTRY_MODELS = {
+    # name: variant, data, seed, refurbish, wp_noise, epochs, curve start, curve floor, bench success rates
+    "ego10": (
+        "ego",
+        "d10",
+        0,
+        None,
+        0.0,
+        6,
+        2.6,
+        0.55,
+        {"nc-regular": 0.4, "nc-dense": 0.22, "nc-empty": 0.8},
+    ),
+    "late10": (
+        "lbw-late",
+        "d10",
+        0,
+        None,
+        0.0,
+        6,
+        2.4,
+        0.35,
+        {"nc-regular": 0.58, "nc-dense": 0.4, "ob": 0.5},
+    ),
+    "lbw10r": ("lbw", "d10", 1, 0.5, 1.0, 4, 2.8, 0.6, {"nc-regular": 0.5}),
+    "ego1": ("ego", "d1", 0, None, 0.0, 8, 3.0, 1.1, {"nc-regular": 0.1}),
+    "lbw1": ("lbw", "d1", 0, None, 0.0, 8, 2.9, 0.9, {}),
+    "early10": ("lbw-early", "d10", 2, None, 0.0, 6, 2.5, 0.4, {}),  # its meta.json is gone: meta_error
+}
+"""Six models of three datasets, each trained as the pipeline's steps are (a collect and a train
+job of one ablation, recorded by ``crud.record_artifact``), with curves of different shapes."""
+
+
+def _registry_curve(epochs: int, start: float, floor: float, steps_per_epoch: int = 24) -> dict:
+    """A training loss falling from ``start`` to about ``floor`` (one point per 10 steps) and the
+    epoch history of it, with a validation L1 a little above the training one."""
+    import math
+
+    steps = epochs * steps_per_epoch
+    wobble = [0.0, 0.04, -0.03, 0.02, -0.01]
+    loss = [
+        round(floor + (start - floor) * math.exp(-k / (steps / 40)) + wobble[k % 5], 4)
+        for k in range(steps // 10)
+    ]
+    history = []
+    for e in range(epochs):
+        train = floor + (start - floor) * math.exp(-(e + 0.5) * steps_per_epoch / (steps / 4))
+        history.append({"epoch": e + 1, "train_l1": round(train, 4), "val_l1": round(train * 1.15 + 0.05, 4)})
+    return {"loss_curve": loss, "history": history, "steps": steps, "samples_per_epoch": 64 * steps_per_epoch}
+
+
+def seed_registry(session, runs: Path) -> dict[str, dict]:
+    """The datasets and models of :data:`REGISTRY_DATASETS` and :data:`REGISTRY_MODELS` under
+    ``runs`` (their ``meta.json`` files written as the pipeline writes them), one ablation's
+    steps, and the models' bench results (naming the model's folder, as bench steps do).
+    Returns each one's key and job id by name."""
+    from backend import crud, queue
+    from backend.models import Ablation, JobKind, JobStatus
+    from backend.synthetic import dataset_meta, model_meta, write_meta
+
+    parent = queue.enqueue(session, kind=JobKind.ABLATION, label="registry ablation", params={})
+    ablation = Ablation(name="registry", spec={}, job_id=parent.id)
+    session.add(ablation)
+    session.flush()
+    parent.ablation_id, parent.status, parent.progress = ablation.id, JobStatus.SUCCEEDED, 1.0
+    out: dict[str, dict] = {}
+
+    def finish(kind, key: str, label: str, params: dict, result: dict, deps: list[int] = ()) -> int:
+        job = queue.enqueue(
+            session, kind=kind, key=key, label=label, params=params, deps=list(deps), ablation_id=ablation.id
+        )
+        job.status, job.progress, job.message, job.result = JobStatus.SUCCEEDED, 1.0, "done", result
+        session.flush()
+        crud.record_artifact(session, job, result)
+        return int(job.id)
+
+    for name, (drive, (ego, lbw), estimation, recorded) in REGISTRY_DATASETS.items():
+        key = f"registry-{name}"
+        meta = dataset_meta(key, drive["town"], drive["minutes"], drive["seed"], ego=ego, lbw=lbw)
+        meta["config"]["drive"] = dict(drive)
+        meta["config"]["samples"] = {"horizon_s": 2.0, "waypoints": 5, "min_track_s": 1.5}
+        meta["estimation"] |= estimation
+        folder = write_meta(runs / "datasets" / key, meta)
+        if recorded:  # a stand-in for lbw collect --record's drive.rrd (only its link is tested)
+            (folder / "drive.rrd").write_bytes(b"RRF2stand-in")
+        result = {
+            "dataset": str(folder),
+            "ego_samples": ego,
+            "lbw_samples": lbw,
+            "wall_s": 4.76 * drive["minutes"],
+            "bytes": meta["data_bytes"],
+        }
+        label = f"collect {drive['town']} {drive['minutes']:g} min"
+        out[name] = {"key": key, "job": finish(JobKind.COLLECT, key, label, drive, result), "params": drive}
+    for name, (variant, data, seed, beta, noise, epochs, start, floor, rates) in REGISTRY_MODELS.items():
+        key = f"registry-{name}"
+        d, val = out[data], out["val"]
+        meta = model_meta(key, d["key"], variant, seed, d["params"]["minutes"], epochs, val["key"])
+        meta |= _registry_curve(epochs, start, floor)
+        meta["config"] |= {
+            "sample_budget": epochs * meta["samples_per_epoch"] - 100,  # rounded up to whole epochs
+            "refurbish": beta,
+            "wp_noise": noise,
+            "lr": 1e-3 if variant == "ego" else 5e-4,
+            "batch_size": 64,
+            "augment": {"shift_m": 1.0, "rotate_deg": 5.0 if seed else 0.0},
+        }
+        meta["val"]["l1"] = meta["history"][-1]["val_l1"]
+        refurbished = {"beta": beta, "ego_model": "registry-ego10", "mean_label_change_m": 0.31}
+        meta["refurbish"] = refurbished if beta else None
+        folder = write_meta(runs / "models" / key, meta)
+        params = {
+            "variant": variant,
+            "seed": seed,
+            "data": d["params"],
+            "validate": val["params"],
+            "refurbish": beta,
+            "wp_noise": noise,
+        }
+        result = {
+            "path": str(folder),
+            "model": str(folder / "model.pt"),
+            "variant": variant,
+            "train_samples": meta["train_samples"],
+            "epochs": epochs,
+            "samples_per_s": meta["samples_per_s"],
+            "wall_s": meta["wall_s"],
+            "val_l1": meta["val"]["l1"],
+            "samples_trained": epochs * meta["samples_per_epoch"],
+            "samples_requested": meta["config"]["sample_budget"],
+        }
+        label = f"train {variant} {d['params']['minutes']:g} min seed {seed}"
+        job = finish(JobKind.TRAIN, key, label, params, result, [d["job"], val["job"]])
+        out[name] = {"key": key, "job": job, "folder": folder}
+        for suite, rate in rates.items():
+            tags = {
+                "variant": variant,
+                "budget": d["params"]["minutes"],
+                "seed": seed,
+                "suite": suite,
+                "refurbish": beta,
+                "wp_noise": noise,
+                "table": "table3" if beta else "table1",
+            }
+            _bench(session, tags, rate, model=str(folder))
+    (out["early10"]["folder"] / "meta.json").unlink()
+    return out
+
+
+def seed_registry_database(url: str, runs: Path) -> dict[str, dict]:
+    """A database of :func:`seed_registry`'s datasets and models and Table 1's results."""
+    from backend.db import init_db, make_engine, write_session
+
+    engine = make_engine(url)
+    init_db(engine)
+    with write_session(engine) as session:
+        seeded = seed_registry(session, runs)
+    engine.dispose()
+    return seeded

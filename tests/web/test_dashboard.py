@@ -141,7 +141,16 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         assert "paper 64 ± 0" in page.locator("#table3 tbody tr").first.inner_text()  # noisy, NC-R
         page.click('[data-tab="runs"]')
         assert page.locator("#runs-table tbody tr").count() == 4 * 3 * 3 * 3 + 3 + 3 + 1 + 36 + 18
+        with page.expect_download() as runs_csv:  # what the tab shows, as CSV
+            page.click("#results-csv")
+        assert runs_csv.value.suggested_filename == "lbw-results-runs.csv"
+        lines = Path(runs_csv.value.path()).read_text().strip().splitlines()
+        assert len(lines) == 1 + 4 * 3 * 3 * 3 + 3 + 3 + 1 + 36 + 18 and "Success %" in lines[0]
         page.click('[data-tab="table1"]')
+        with page.expect_download() as cells_json:
+            page.click("#results-json")
+        exported = json.loads(Path(cells_json.value.path()).read_text())
+        assert {c["table"] for c in exported["cells"]} == {"table1"} and exported["comparisons"]
 
         # --- the plot: one SVG per suite, one line per variant with error bars
         page.goto(f"{url}/#/plot")

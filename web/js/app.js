@@ -6,6 +6,9 @@ import { renderPlot } from "./plot.js";
 import { renderJobs } from "./jobs.js";
 import { renderLaunch } from "./launch.js";
 import { renderEpisodes, renderEpisode } from "./episodes.js";
+import { renderModels, renderModel } from "./models.js";
+import { renderCompare } from "./compare.js";
+import { renderDatasets, renderDataset } from "./datasets.js";
 
 const PAGES = {
   results: { nav: "results", title: "Results", render: renderResults },
@@ -14,6 +17,11 @@ const PAGES = {
   launch: { nav: "launch", title: "Launch", render: renderLaunch },
   episodes: { nav: "results", title: "Episodes", render: renderEpisodes },
   episode: { nav: "results", title: "Episode", render: renderEpisode },
+  models: { nav: "models", title: "Models", render: renderModels },
+  model: { nav: "models", title: "Model", render: renderModel },
+  compare: { nav: "models", title: "Compare models", render: renderCompare },
+  datasets: { nav: "datasets", title: "Datasets", render: renderDatasets },
+  dataset: { nav: "datasets", title: "Dataset", render: renderDataset },
 };
 
 let current = null; // {dispose} of the page on screen

@@ -1,7 +1,9 @@
 // Jobs: the queue, live (polled every 2 s): ablations with their overall progress, every job with
-// its status and progress, one job's details and log (fetched incrementally), cancelling.
+// its status and progress, one job's details and log (fetched incrementally), a train job's
+// training curve (growing while it runs: GET /api/jobs/{id}/curve), cancelling.
 import { api } from "./api.js";
 import { setQuery } from "./app.js";
+import { trainingFigures } from "./curves.js";
 import { h, clear, badge, progressBar, fmtTime, fmtDuration, emptyState, errorBox } from "./util.js";
 
 const POLL_MS = 2000;
@@ -15,6 +17,7 @@ export async function renderJobs(root, { query }) {
     ablation: query.get("ablation") || "", status: query.get("status") || "", kind: query.get("kind") || "",
     job: query.get("job") ? Number(query.get("job")) : null, page: Number(query.get("page") || 0),
     count: null, logOffset: 0, logJob: null, timer: null, busy: false, disposed: false,
+    curve: null, // {job, data, missing, model} of the train job shown
   };
   const sync = () => setQuery({ ablation: state.ablation, status: state.status, kind: state.kind,
     job: state.job, page: state.page || "" });
@@ -169,7 +172,8 @@ export async function renderJobs(root, { query }) {
       state.logOffset = 0;
       state.logText = "";
     }
-    const res = await api.raw(`/jobs/${job.id}/log`, { offset: state.logOffset });
+    const [res, curve] = await Promise.all([api.raw(`/jobs/${job.id}/log`, { offset: state.logOffset }),
+      job.kind === "train" ? fetchCurve(job) : null]);
     if (res.ok) {
       state.logText += await res.text();
       state.logOffset = Number(res.headers.get("X-Log-Size") || state.logOffset);
@@ -202,9 +206,56 @@ export async function renderJobs(root, { query }) {
       job.traceback ? h("details", {}, h("summary", {}, "Traceback"), h("pre", {}, job.traceback)) : null,
       h("details", {}, h("summary", {}, "Parameters"), h("pre", {}, JSON.stringify(job.params, null, 1))),
       job.result ? h("details", {}, h("summary", {}, "Result"), h("pre", {}, JSON.stringify(job.result, null, 1))) : null,
+      curve ? curvePanel(job, curve) : null,
       h("h3", {}, "Log"), pre));
     for (const d of detail.querySelectorAll("details")) if (open.has(d.firstChild.textContent)) d.open = true;
     if (atBottom) pre.scrollTop = pre.scrollHeight;
+  }
+
+  /** The job's curve: asked again on every tick while it is live (or not started yet), then
+   * kept; a service without the route (404) is asked once. A finished job's model, once. */
+  async function fetchCurve(job) {
+    if (!state.curve || state.curve.job !== job.id) state.curve = { job: job.id, data: null, missing: false, model: undefined };
+    const c = state.curve;
+    const settled = c.missing || (c.data && !c.data.live && TERMINAL.has(c.data.status));
+    if (!settled) {
+      try {
+        c.data = await api.get(`/jobs/${job.id}/curve`);
+      } catch (err) {
+        if (err.status !== 404) throw err;
+        c.missing = true;
+      }
+    }
+    if (job.status === "succeeded" && c.model === undefined && job.ablation_id) {
+      const models = await api.get("/models", { ablation: job.ablation_id, limit: 1000 });
+      c.model = models.data.find((m) => m.key === job.key) || null;
+    }
+    return c;
+  }
+
+  function curvePanel(job, c) {
+    const stages = c.data ? c.data.stages : [];
+    const model = c.model ? h("a", { class: "btn ghost", href: `#/model/${c.model.id}`, id: "job-model" },
+      `Model #${c.model.id}`) : null;
+    const section = h("section", { id: "job-curve", "aria-label": `training curve of job ${job.id}`,
+      "data-live": String(!!(c.data && c.data.live)) },
+    h("div", { class: "row", style: "justify-content:space-between;align-items:baseline" },
+      h("h3", {}, "Training curve"), h("span", { class: "muted small" },
+        c.data && c.data.live ? "live · every 2 s" : c.missing ? "" : "final"), model));
+    if (c.missing || !stages.length) {
+      section.append(h("p", { class: "muted small" }, c.missing ? "This service has no curve route (GET /api/jobs/{id}/curve)."
+        : TERMINAL.has(job.status) ? "No curve was reported for this job (a reused model, or one that never trained)."
+          : "The curve appears once training has made its first steps."));
+      return section;
+    }
+    for (const st of stages) {
+      const done = (st.loss_curve || []).length * (st.loss_curve_every || 10);
+      section.append(h("div", { class: "stage", "data-stage": st.stage },
+        h("p", { class: "small" }, h("strong", {}, st.stage), ` · ${Math.min(done, st.steps_total || done)} of `
+          + `${st.steps_total ?? "?"} steps · epoch ${(st.history || []).length} of ${st.epochs ?? "?"}`),
+        trainingFigures(st, `job-${job.id}-${st.stage.replace(/\W+/g, "-")}`)));
+    }
+    return section;
   }
 
   await tick(true);

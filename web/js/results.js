@@ -5,6 +5,7 @@
 // again (exclude_seed), the other filters only hide cells.
 import { api } from "./api.js";
 import { getMeta } from "./app.js";
+import { downloadCsv, downloadJson, exportName } from "./export.js";
 import {
   h, clear, store, distinct, fmt1, fmtCI, fmtDiff, excludesZero, pct, fmtBudget, fmtBeta, fmtTime, emptyState,
   errorBox,
@@ -201,8 +202,36 @@ function drawControls(el, ctx, redraw, refetch) {
       settings.exclude = {};
       if (seeds) { ctx.save(); refetch(); } else redraw();
     } }, "Reset filters"),
-    h("span", { class: "muted small" }, `${filterRuns(runs, settings.exclude).length} of ${runs.length} runs shown`));
+    h("span", { class: "muted small" }, `${filterRuns(runs, settings.exclude).length} of ${runs.length} runs shown`),
+    h("button", { class: "ghost", id: "results-csv", title: "What this tab shows, filters applied, as CSV",
+      onclick: () => exportResults(ctx, "csv") }, "CSV"),
+    h("button", { class: "ghost", id: "results-json", title: "What this tab shows, filters applied, as JSON",
+      onclick: () => exportResults(ctx, "json") }, "JSON"));
   el.append(tabs, filters, toggles);
+}
+
+const CELL_COLUMNS = ["table", "variant", "budget", "suite", "refurbish", "wp_noise", "mean", "std", "n",
+  ["ci95_lo", "ci95 low", (c) => c.ci95?.[0]], ["ci95_hi", "ci95 high", (c) => c.ci95?.[1]], "episodes"];
+
+/** Download what the tab shows with the filters applied: the runs (raw values), or the cells of
+ * a table (mean, std, n, CI over seeds; the JSON adds the table's paired comparisons). */
+function exportResults(ctx, format) {
+  const { settings } = ctx;
+  const name = exportName(`results-${settings.tab}`);
+  if (settings.tab === "runs") {
+    const rows = filterRuns(ctx.runs, settings.exclude);
+    const columns = RUN_COLUMNS.map(([k, label]) => [k, label, (r) => r[k]]);
+    if (format === "csv") downloadCsv(rows, columns, `${name}.csv`);
+    else downloadJson(rows, `${name}.json`);
+    return;
+  }
+  const cells = ctx.data.cells.filter((c) => c.table === settings.tab && cellShown(c, settings.exclude));
+  if (format === "csv") downloadCsv(cells, CELL_COLUMNS, `${name}.csv`);
+  else {
+    const strip = ({ runs, ...cell }) => ({ ...cell, runs: runs.map((r) => r.id) });
+    downloadJson({ cells: cells.map(strip), comparisons: comparisonsOf(ctx.data, settings.exclude, settings.tab) },
+      `${name}.json`);
+  }
 }
 
 function drawView(view, detail, ctx, redraw) {

@@ -112,3 +112,63 @@ export function emptyState(title, ...body) {
 export function errorBox(err) {
   return h("div", { class: "alert error", role: "alert" }, err && err.message ? err.message : String(err));
 }
+
+/** {a: {b: 1, c: [2]}} -> {"a.b": 1, "a.c": [2]}: nested objects as dotted keys (arrays stay values). */
+export function flatten(obj, prefix = "", out = {}) {
+  for (const [k, v] of Object.entries(obj || {})) {
+    const name = prefix ? `${prefix}.${k}` : k;
+    if (v && typeof v === "object" && !Array.isArray(v) && Object.keys(v).length) flatten(v, name, out);
+    else out[name] = v;
+  }
+  return out;
+}
+
+/** A number with ``digits`` decimals ("–" for none); ``unit`` after it. */
+export function fmtNum(x, digits = 2, unit = "") {
+  if (x === null || x === undefined || Number.isNaN(Number(x))) return "–";
+  return `${Number(x).toFixed(digits)}${unit}`;
+}
+
+/** A config value in words: null as "none", objects and lists as JSON. */
+export function fmtValue(v) {
+  if (v === null || v === undefined) return "none";
+  if (typeof v === "object") return JSON.stringify(v);
+  return String(v);
+}
+
+/** Rows sorted by ``key`` (a field name or a function of the row), nulls last whatever the
+ * direction, ties by id. */
+export function sortBy(rows, key, dir = "asc") {
+  const get = typeof key === "function" ? key : (r) => r[key];
+  const sign = dir === "desc" ? -1 : 1;
+  return [...rows].sort((a, b) => {
+    const va = get(a), vb = get(b);
+    const na = va === null || va === undefined, nb = vb === null || vb === undefined;
+    if (na || nb) return na && nb ? a.id - b.id : na ? 1 : -1;
+    if (va === vb) return a.id - b.id;
+    return sign * (typeof va === "number" && typeof vb === "number" ? va - vb : String(va).localeCompare(String(vb)));
+  });
+}
+
+/** el.append(...) without the nulls, falses and nested lists that h() skips or flattens too
+ * (the DOM's own append writes null as the text "null"). */
+export function appendAll(el, ...children) {
+  append(el, children);
+  return el;
+}
+
+/** ``load()`` with ``body`` marked busy; on failure its error fills ``body`` and the answer is
+ * null, on success ``body`` is emptied for the page to fill. */
+export async function loadInto(body, load) {
+  body.setAttribute("aria-busy", "true");
+  try {
+    const out = await load();
+    clear(body);
+    return out;
+  } catch (err) {
+    clear(body).append(errorBox(err));
+    return null;
+  } finally {
+    body.removeAttribute("aria-busy");
+  }
+}

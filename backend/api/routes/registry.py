@@ -41,6 +41,7 @@ from backend.models import (
     DatasetPublic,
     DatasetRef,
     DatasetsPublic,
+    DatasetSummary,
     EpochMetrics,
     EstimationQuality,
     Model,
@@ -192,6 +193,7 @@ def get_dataset(dataset_id: IdPath, session: SessionDep, settings: SettingsDep) 
             "path": row.path,
             "meta_url": recording_url(settings.runs_dir, _file(folder, crud.META_FILE)),
             "recording_url": recording_url(settings.runs_dir, _file(folder, DRIVE_RECORDING)),
+            "figure_url": f"/api/datasets/{dataset_id}/figure.png" if _has_figure(folder, summary) else None,
             "models": crud.models_trained_on(session, row.key),
             "meta_error": "; ".join(problems) or None,
         }
@@ -258,6 +260,13 @@ def _folder(runs_dir: Path, kind: str, key: str, path: str | None) -> Path:
     if path and not (canonical / crud.META_FILE).is_file() and (Path(path) / crud.META_FILE).is_file():
         return Path(path)
     return canonical
+
+
+def _has_figure(folder: Path, summary: DatasetSummary) -> bool:
+    """Its data file is there and it watched a car (what the figure draws)."""
+    from lbw.data.store import DATA_FILE
+
+    return (folder / DATA_FILE).is_file() and summary.counts.lbw_samples != 0
 
 
 def _file(folder: Path, name: str) -> str | None:

@@ -12,7 +12,7 @@ from backend.api.deps import SQL_INT_MAX, IdPath, IdQuery, SessionDep, json_resp
 from backend.api.responses import errors
 from backend.db import get_row
 from backend.errors import InvalidRequest
-from backend.models import BenchResult, BenchResultPublic, ResultsPublic
+from backend.models import BenchResult, BenchResultPublic, PairedRunsPublic, ResultsPublic
 
 router = APIRouter(prefix="/results", tags=["results"])
 SeedValue = Annotated[int, Field(ge=-SQL_INT_MAX, le=SQL_INT_MAX)]
@@ -73,6 +73,15 @@ def results_table(
         exclude_seeds=tuple(sorted(set(exclude_seed or ()))),
     )
     return json_response(crud.results_table(session, filters))
+
+
+@router.get("/{a_id}/paired/{b_id}", responses=errors(404))
+def paired_runs(a_id: IdPath, b_id: IdPath, session: SessionDep) -> PairedRunsPublic:
+    """Run A's success % minus run B's over the episodes both ran, with its paired bootstrap 95 %
+    CI: two models' benches of one suite, side by side (the dashboard's Compare page)."""
+    a = get_row(session, BenchResult, a_id, "result")
+    b = get_row(session, BenchResult, b_id, "result")
+    return crud.paired_runs(session, a, b)
 
 
 @router.get("/{result_id}", responses=errors(404))
