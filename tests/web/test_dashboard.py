@@ -145,7 +145,7 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
             page.click("#results-csv")
         assert runs_csv.value.suggested_filename == "lbw-results-runs.csv"
         lines = Path(runs_csv.value.path()).read_text().strip().splitlines()
-        assert len(lines) == 1 + 4 * 3 * 3 * 3 + 3 + 3 + 1 + 36 + 18 and "Success %" in lines[0]
+        assert len(lines) == 1 + 4 * 3 * 3 * 3 + 3 + 3 + 1 + 36 + 18 and "success_rate" in lines[0]
         page.click('[data-tab="table1"]')
         with page.expect_download() as cells_json:
             page.click("#results-json")
