@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,12 +17,17 @@ from lbw.bench.suites import (
     RouteSpec,
     SuiteError,
     get_suite,
+    is_town_file,
     load_routes,
     route_for,
     routes_path,
     suite_episodes,
+    town_digest,
+    town_identity,
+    town_label,
 )
 from lbw.sim.town import load_town
+from lbw.sim.town_spec import TOWNS_DIR
 
 TOWNS = ["Town01", "Town02", "Town03"]
 
@@ -165,3 +173,54 @@ def test_a_stored_heading_picks_the_lane_of_a_two_way_road() -> None:
         assert agrees(float(route_for(town, RouteSpec(0, start, spec.goal)).yaw[0]), start[2])
         goal = on_centre(spec.goal, spec.goal[2] + flip)
         assert agrees(float(route_for(town, RouteSpec(0, spec.start, goal)).yaw[-1]), goal[2])
+
+
+# --- towns of one's own: where their routes live, what names them -------------------------------
+
+
+def test_a_town_file_is_told_from_an_installed_town_and_named_by_its_stem() -> None:
+    assert is_town_file("my/Ringwood.json") and is_town_file("Ringwood.json")
+    assert not is_town_file("Town02") and not is_town_file("my/Ringwood.json.bak")
+    assert town_label("my/Ringwood.json") == "Ringwood" and town_label("Town02") == "Town02"
+    assert routes_path("my/Ringwood.json") == Path("my/Ringwood.routes.json")
+    assert routes_path("Town02") == TOWNS_DIR / "Town02.routes.json"
+    spec = EpisodeSpec("nc-regular", "my/Ringwood.json", 3, 1)
+    assert spec.id == "nc-regular-Ringwood-r03-s1"
+
+
+def test_a_town_file_is_named_by_the_content_of_its_town_and_routes(tmp_path) -> None:
+    town = tmp_path / "Mine.json"
+    town.write_text("town v1")
+    assert town_digest(str(town)) == hashlib.sha256(b"town v1").hexdigest()
+    assert town_identity("Town02") == "Town02"  # installed towns: their name, as always
+    without_routes = town_identity(str(town))
+    routes = tmp_path / "Mine.routes.json"
+    routes.write_text("routes v1")
+    with_routes = town_identity(str(town))
+    label, digest = with_routes.split("@")
+    expected = hashlib.sha256(
+        (hashlib.sha256(b"town v1").hexdigest() + hashlib.sha256(b"routes v1").hexdigest()).encode()
+    )
+    assert label == "Mine" and digest == expected.hexdigest()[:16] and with_routes != without_routes
+    routes.write_text("routes v2")
+    os.utime(routes, ns=(routes.stat().st_atime_ns, routes.stat().st_mtime_ns + 10**9))
+    assert town_identity(str(town)) != with_routes  # remade routes: other results
+    town.write_text("town v2")
+    os.utime(town, ns=(town.stat().st_atime_ns, town.stat().st_mtime_ns + 10**9))
+    assert town_digest(str(town)) == hashlib.sha256(b"town v2").hexdigest()  # the cache follows the file
+
+
+def test_routes_made_for_another_version_of_the_town_are_refused(tmp_path) -> None:
+    town = tmp_path / "Mine.json"
+    town.write_text("town v1")
+    routes = {"nocrash": [{"start": [1, 2, 0.5], "goal": [3, 4, 1.5]}]}
+    header = {"format": "lbw-routes", "version": 1, "routes": routes}
+    routes_path(str(town)).write_text(json.dumps({**header, "town_sha256": town_digest(str(town))}))
+    assert [r.start for r in load_routes(str(town), "nocrash")] == [(1, 2, 0.5)]
+    routes_path(str(town)).write_text(json.dumps({**header, "town_sha256": "0" * 64}))
+    with pytest.raises(SuiteError, match=r"Mine.routes.json was made for another version of the town file: "):
+        load_routes(str(town), "nocrash")
+    with pytest.raises(SuiteError, match=rf"`lbw routes --town {town} --redo`"):
+        load_routes(str(town), "nocrash")
+    routes_path(str(town)).write_text(json.dumps(header))  # no digest recorded (the shipped files)
+    assert len(load_routes(str(town), "nocrash")) == 1

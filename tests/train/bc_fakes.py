@@ -184,7 +184,7 @@ class ConstNet(nn.Module):
         return torch.arange(4.0)[None, :, None, None].expand(len(bev), 4, self.config.waypoints, 2)
 
 
-def _fit(net, dataset, cfg, val=None, monkeypatch=None, dt=0.03):
+def _fit(net, dataset, cfg, val=None, monkeypatch=None, dt=0.03, on_curve=None):
     progress: list[tuple] = []
     seeds: list[int] = []
     batch_loss = bc._batch_loss
@@ -195,5 +195,5 @@ def _fit(net, dataset, cfg, val=None, monkeypatch=None, dt=0.03):
 
     monkeypatch.setattr(bc, "_batch_loss", spy)
     monkeypatch.setattr(bc, "time", Ticks(dt))
-    stats = bc._fit(net, dataset, cfg, CPU, val, lambda f, m: progress.append((f, m)))
+    stats = bc._fit(net, dataset, cfg, CPU, val, lambda f, m: progress.append((f, m)), on_curve)
     return stats, progress, seeds

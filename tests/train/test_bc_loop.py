@@ -38,6 +38,30 @@ def test_the_loss_curve_and_the_progress_average_the_last_steps(monkeypatch) -> 
     assert stats["samples_per_s"] == 2666.7  # 80 samples in 0.03 s
 
 
+def test_the_curve_is_reported_at_each_point_and_each_epoch_as_copies(monkeypatch) -> None:
+    """What a job's live curve gets: a report per loss point (10 steps) and per epoch row, each
+    a copy of the curve so far, the last one the run's own curve and history."""
+    data = make_data([0] * 40, waypoints=np.full((40, 2, 2), 10.0), k=2)
+    dataset = FakeBevDataset(data, Source.EGO, bev=BevConfig(**BEV))
+    cfg = TrainConfig(variant=Variant.EGO, epochs=2, batch_size=2, lr=0.01, lr_final=1.0)
+    reports: list[dict] = []
+    stats, _, _ = _fit(LineNet(), dataset, cfg, None, monkeypatch, on_curve=reports.append)
+    shape = [(len(r["loss_curve"]), len(r["history"])) for r in reports]
+    assert shape == [(1, 0), (2, 0), (2, 1), (3, 1), (4, 1), (4, 2)]  # 20 steps an epoch
+    assert reports[-1] == {
+        "stage": "model",
+        "loss_curve": stats["loss_curve"],
+        "loss_curve_every": 10,
+        "history": stats["history"],
+        "epochs": 2,
+        "steps_total": 40,
+    }
+    assert reports[0]["loss_curve"] == stats["loss_curve"][:1]  # a copy: later points did not reach it
+    assert (
+        reports[2]["history"] == stats["history"][:1] and reports[2]["history"][0] is not stats["history"][0]
+    )
+
+
 def test_each_epoch_redraws_its_samples_and_is_validated(monkeypatch, devices) -> None:
     # 8 samples of batch 2 for ceil(75 / 8) = 10 epochs of 4 steps at a constant 0.01237
     lr = 0.01237
