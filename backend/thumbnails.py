@@ -8,6 +8,7 @@ and modification time, so a re-recorded episode gets a new picture.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -28,10 +29,29 @@ EGO_POSE = "/world/ego"
 TRANSLATION = "Transform3D:translation"
 
 
-def cache_path(runs_dir: Path, recording: Path) -> Path:
-    st = recording.stat()
-    digest = hashlib.sha1(f"{recording.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode()).hexdigest()[:20]
-    return runs_dir / "cache" / "thumbnails" / f"{digest}.png"
+def cache_path(runs_dir: Path, source: Path, kind: str = "thumbnails", prefix: str = "") -> Path:
+    """``runs/cache/<kind>/<prefix><digest>.png``, named by ``source``'s path, size and
+    modification time."""
+    st = source.stat()
+    digest = hashlib.sha1(f"{source.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode()).hexdigest()[:20]
+    return runs_dir / "cache" / kind / f"{prefix}{digest}.png"
+
+
+def _cached(path: Path, make: Callable[[], bytes]) -> Path:
+    """``path``, written from ``make()`` in one step when it is not there yet."""
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_bytes(make())
+        tmp.replace(path)
+    return path
+
+
+def _png(img: np.ndarray, what: str) -> bytes:
+    ok, png = cv2.imencode(".png", img)
+    if not ok:
+        raise RuntimeError(f"PNG encoding of the {what} failed")
+    return png.tobytes()
 
 
 def driven_path(recording: Path) -> np.ndarray:
@@ -56,11 +76,7 @@ def render(recording: Path, town_name: str, outcome: str) -> bytes:
         cv2.circle(img, tuple(int(v) for v in px[0]), 4 * 5, START_BGR, -1, cv2.LINE_AA, shift=2)
         cv2.circle(img, tuple(int(v) for v in px[-1]), 4 * 6, color, -1, cv2.LINE_AA, shift=2)
         img = _crop(img, xy, canvas)
-    out = cv2.resize(img, SIZE, interpolation=cv2.INTER_AREA)
-    ok, png = cv2.imencode(".png", out)
-    if not ok:
-        raise RuntimeError("PNG encoding of the thumbnail failed")
-    return png.tobytes()
+    return _png(cv2.resize(img, SIZE, interpolation=cv2.INTER_AREA), "thumbnail")
 
 
 def _crop(img: np.ndarray, xy: np.ndarray, canvas) -> np.ndarray:  # canvas: lbw.figures.Canvas
@@ -81,31 +97,15 @@ def _crop(img: np.ndarray, xy: np.ndarray, canvas) -> np.ndarray:  # canvas: lbw
 
 def thumbnail(runs_dir: Path, recording: Path, town_name: str, outcome: str) -> Path:
     """The cached thumbnail file of ``recording`` (rendered when missing)."""
-    path = cache_path(runs_dir, recording)
-    if not path.is_file():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_bytes(render(recording, town_name, outcome))
-        tmp.replace(path)
-    return path
+    return _cached(cache_path(runs_dir, recording), lambda: render(recording, town_name, outcome))
 
 
 def dataset_figure(runs_dir: Path, folder: Path) -> Path:
     """The cached Fig. 2 of the dataset in ``folder`` (lbw.figures_bev.dataset_figure), made on
-    first request; named by the folder and its data file's size and modification time. A
+    first request; named by its data file's path, size and modification time. A
     ``ValueError`` (a drive without a watched car) or ``DatasetError`` says why there is none."""
     from lbw.data.store import DATA_FILE, read_dataset
     from lbw.figures_bev import dataset_figure as draw
 
-    st = (folder / DATA_FILE).stat()
-    digest = hashlib.sha1(f"{folder.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode()).hexdigest()[:20]
-    path = runs_dir / "cache" / "figures" / f"dataset-{digest}.png"
-    if not path.is_file():
-        ok, png = cv2.imencode(".png", draw(read_dataset(folder)))
-        if not ok:
-            raise ValueError("the figure could not be encoded as PNG")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_bytes(png.tobytes())
-        tmp.replace(path)
-    return path
+    path = cache_path(runs_dir, folder / DATA_FILE, kind="figures", prefix="dataset-")
+    return _cached(path, lambda: _png(draw(read_dataset(folder)), "dataset figure"))

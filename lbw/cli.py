@@ -183,7 +183,7 @@ def _ablation_spec(preset: str | None, spec: Path | None) -> AblationSpec:
 
 @app.command("ablate")
 def ablate_cmd(
-    preset: Annotated[str | None, typer.Option(help="quick | paper")] = None,
+    preset: Annotated[str | None, typer.Option(help="small | quick | paper")] = None,
     spec: Annotated[Path | None, typer.Option(help="An ablation spec as a JSON file")] = None,
     workers: Annotated[int, typer.Option(help="Steps run in parallel (processes)")] = 2,
     out: Annotated[Path | None, typer.Option(help="Also write the tables' JSON here")] = None,

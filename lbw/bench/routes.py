@@ -132,9 +132,9 @@ def make_routes(
     """Write the town's routes file (keeping the sets it has unless ``redo``); its path and data.
     ``seed`` None: every set's own seed (the shipped files); else one derived from both."""
     path = routes_path(town_name)
-    kept = {} if redo or not path.exists() else json.loads(path.read_text()).get("routes", {})
-    digest = town_digest(town_name)
-    if kept and json.loads(path.read_text()).get("town_sha256", digest) != digest:
+    stored = {} if redo or not path.exists() else json.loads(path.read_text())
+    kept, digest = stored.get("routes", {}), town_digest(town_name)
+    if kept and stored.get("town_sha256", digest) != digest:
         raise SuiteError(f"{path} was made for another version of the town file: give --redo to remake it")
     routes = {}
     for name, set_seed in route_sets(town_name).items():
