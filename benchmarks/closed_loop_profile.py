@@ -35,7 +35,9 @@ def main() -> None:
     ap.add_argument("--model", required=True)
     ap.add_argument("--suite", default="nc-dense")
     ap.add_argument("--episodes", type=int, default=8)
-    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument(
+        "--seconds", type=float, default=20.0, help="simulated seconds per episode; 0: the suite's time-outs"
+    )
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -44,7 +46,7 @@ def main() -> None:
     profile = cProfile.Profile()
     t0 = time.perf_counter()
     profile.enable()
-    results = run_episodes(specs, agent, batch=8, max_seconds=args.seconds)
+    results = run_episodes(specs, agent, batch=8, max_seconds=args.seconds or None)
     profile.disable()
     wall = time.perf_counter() - t0
     steps = sum(r.steps for r in results)

@@ -2,12 +2,12 @@
 (docs/benchmarks.md).
 
 Both trees drive the same learned agent through the same nc-dense episodes (``--episodes`` of
-``--seconds`` simulated seconds, stepped together as the benchmark runner does, one torch
-thread), alternately, ``--repeats`` times each; the figure is the ratio of their medians. The
-ref is checked out in a temporary git worktree and run with its own code; the measuring code
-below uses only what both trees have (``LearnedAgent``, ``run_episodes``). The episodes' results
-of the two trees are compared too: they are the same unless the change alters what the agent
-perceives or does (say so next to the figure):
+``--seconds`` simulated seconds, or of the suite's own length with ``--seconds 0``, stepped
+together as the benchmark runner does, one torch thread), alternately, ``--repeats`` times
+each; the figure is the ratio of their medians. The ref is checked out in a temporary git
+worktree and run with its own code; the measuring code below uses only what both trees have
+(``LearnedAgent``, ``run_episodes``). The episodes' results of the two trees are compared too:
+they are the same unless the change alters what the agent perceives or does (say so next to the figure):
 
     python benchmarks/closed_loop_speed.py --baseline <ref> [--model runs/models/<hash>] --json
 
@@ -32,7 +32,7 @@ import json, sys, time, torch
 from lbw.bench.episode import run_episodes
 from lbw.bench.suites import EpisodeSpec
 from lbw.control.agent import LearnedAgent
-model, suite, episodes, seconds = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+model, suite, episodes, seconds = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4]) or None
 torch.set_num_threads(1)
 agent = LearnedAgent(model)
 specs = [EpisodeSpec(suite, "Town02", r, 0) for r in range(episodes)]
@@ -79,7 +79,9 @@ def main() -> None:
     ap.add_argument("--model", type=Path, help="a model folder or model.pt (default: an untrained network)")
     ap.add_argument("--suite", default="nc-dense")
     ap.add_argument("--episodes", type=int, default=8)
-    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument(
+        "--seconds", type=float, default=20.0, help="simulated seconds per episode; 0: the suite's time-outs"
+    )
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()

@@ -70,9 +70,9 @@ def detect(
         (HitKind.VEHICLE, cfg.min_hits_vehicle, world.pose[:, :2], world.pose[:, 2]),
         (HitKind.PEDESTRIAN, cfg.min_hits_pedestrian, world.peds.xy, np.zeros(world.peds.count)),
     ):
-        counts = lidar.hits_per_object(kind)
-        idx = np.array(sorted(i for i, c in counts.items() if c >= min_hits), np.int64)
-        hits = np.array([counts[int(i)] for i in idx], np.int64)
+        counts = lidar.hit_counts(kind)
+        idx = np.nonzero(counts >= max(min_hits, 1))[0].astype(np.int64)
+        hits = counts[idx].astype(np.int64)
         # draw noise for every candidate, then drop: the stream of random numbers does not depend
         # on which objects drop out
         noise_xy = rng.normal(0.0, cfg.position_noise, (len(idx), 2))
@@ -112,7 +112,7 @@ def perceive_lights(world: World, vehicle: int = 0, config: DetectionConfig | No
     out = np.full(len(town.light_groups), -1, np.int8)
     if not town.light_groups:
         return out
-    heads = np.array([g.position for g in town.light_groups])
+    heads = town.light_positions
     origin = world.pose[vehicle, :2]
     near = np.linalg.norm(heads - origin, axis=1) <= cfg.light_range
     if near.any():

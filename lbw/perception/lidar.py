@@ -57,9 +57,12 @@ class LidarScan:
 
     def hits_per_object(self, kind: HitKind) -> dict[int, int]:
         """How many rays hit each object of ``kind``."""
-        sel = self.index[self.kind == kind]
-        ids, counts = np.unique(sel, return_counts=True)
-        return {int(i): int(c) for i, c in zip(ids, counts, strict=True)}
+        counts = self.hit_counts(kind)
+        return {int(i): int(counts[i]) for i in np.nonzero(counts)[0]}
+
+    def hit_counts(self, kind: HitKind, objects: int = 0) -> np.ndarray:
+        """``(max(objects, largest index hit + 1),)`` how many rays hit each object of ``kind``."""
+        return np.bincount(self.index[self.kind == kind], minlength=objects)
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -161,6 +162,11 @@ class Town:
     yield_zones: list[np.ndarray]  # (P, 3) x, y [m] and distance to the merge [m] a roundabout entry watches
     grid: TownGrid
     source: str = ""
+
+    @cached_property
+    def light_positions(self) -> np.ndarray:
+        """``(G, 2)`` where each light group's head stands [m] (``(0, 2)`` without lights)."""
+        return np.array([g.position for g in self.light_groups], np.float64).reshape(-1, 2)
 
     def approach_signals(self) -> list[list[int]]:
         """The light groups of each signalized approach (they share its stop line), in group order."""
