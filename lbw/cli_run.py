@@ -116,6 +116,13 @@ def train_cmd(
         typer.Option(help="Validation dataset; 'standard' collects the held-out Town01 one; 'none'"),
     ] = "standard",
     device: Annotated[str, typer.Option(help="auto (CUDA if present) | cpu | cuda")] = "auto",
+    threads: Annotated[
+        int | None,
+        typer.Option(
+            help="CPU threads for torch (default: torch's own, every core); give each of several "
+            "trainings run at once its share, or they slow each other down many times over"
+        ),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Train a waypoint policy on a collection; the model lands in `runs/models/<hash>/` (reused
@@ -131,6 +138,8 @@ def train_cmd(
         fail(f"unknown --device {device!r}; choose auto, cpu or cuda")
     if samples is not None and samples < 1:
         fail("--samples must be >= 1")
+    if threads is not None and threads < 1:
+        fail("--threads must be >= 1")
     if val == "town02":
         fail(
             "the validation drive is a held-out Town01 collection now "
@@ -159,6 +168,10 @@ def train_cmd(
         step.train_config()  # refuses bad options before any work
     except (DatasetError, ValueError) as exc:
         fail(str(exc))
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
     with progress_bar() as bar:
         if step.val == VALIDATION_STEP and not step.val.is_done():
             task = bar.add_task("validation set (Town01, held out)", total=1000)

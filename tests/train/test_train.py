@@ -249,7 +249,14 @@ def test_cli_train_json_and_errors(data) -> None:
     assert summary["variant"] == "ego" and summary["epochs"] == 1 and summary["val_l1"] > 0
     assert summary["samples_requested"] is None  # epochs given, no sample budget
     assert summary["samples_trained"] == summary["train_samples"]
-    budget = runner.invoke(app, [*args[:-4], "--samples", "3", "--val", str(data.path), "--json"])
+    threads = torch.get_num_threads()
+    try:
+        budget = runner.invoke(
+            app, [*args[:-4], "--samples", "3", "--val", str(data.path), "--threads", "1", "--json"]
+        )
+        assert torch.get_num_threads() == 1  # the training ran on the threads it was given
+    finally:
+        torch.set_num_threads(threads)
     assert budget.exit_code == 0, budget.output
     rounded = json.loads(budget.stdout.strip().splitlines()[-1])
     per_epoch = rounded["samples_trained"] // rounded["epochs"]
@@ -259,6 +266,8 @@ def test_cli_train_json_and_errors(data) -> None:
     assert bad.exit_code == 2 and "unknown variant" in bad.output
     missing = runner.invoke(app, ["train", "--variant", "ego", "--data", "/no/such/dataset"])
     assert missing.exit_code == 2 and "not a dataset folder" in missing.output
+    no_threads = runner.invoke(app, [*args, "--threads", "0"])
+    assert no_threads.exit_code == 2 and "--threads must be >= 1" in no_threads.output
     beta = runner.invoke(app, ["train", "--variant", "lbw", "--data", str(data.path), "--refurbish", "2"])
     assert beta.exit_code == 2 and "beta" in beta.output
 
