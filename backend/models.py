@@ -268,6 +268,9 @@ class ComparisonPublic(SQLModel):
     a: str
     b: str
     budget: float | None
+    """A's budget [minutes]."""
+    budget_b: float | None
+    """B's: the same as A's but in the data-efficiency pairs (LbW on less data vs Ego on the most)."""
     suite: str
     diff: float
     """[percentage points] A's success % minus B's over the shared episodes."""

@@ -195,9 +195,16 @@ def row_label(key: CellKey, detailed: bool = False) -> str:
 def comparison_pairs(keys: Iterable[CellKey]) -> list[tuple[CellKey, CellKey]]:
     """(A, B) for every comparison the paper makes that these cells allow, in table order: each
     LbW variant vs Ego and late vs early fusion (plain rows of Tables 1 and 2: same budget and
-    suite), and each refurbished row vs the same variant, budget, suite and noise without (a
-    Table 3 row, or the plain Table 1 row when the noise is 0)."""
+    suite), each LbW variant of Table 1 vs Ego on the largest budget of its suite when that is
+    larger (the paper's data-efficiency claim: LbW on 10 minutes against Ego on an hour), and each
+    refurbished row vs the same variant, budget, suite and noise without (a Table 3 row, or the
+    plain Table 1 row when the noise is 0)."""
     present = set(keys)
+    most_ego: dict[str, float] = {}  # suite -> the largest budget of a plain Table 1 Ego row
+    for k in present:
+        plain = k.refurbish is None and k.wp_noise == 0
+        if k.table == "table1" and k.variant == "ego" and plain and k.budget:
+            most_ego[k.suite] = max(k.budget, most_ego.get(k.suite, 0.0))
     pairs: list[tuple[CellKey, CellKey]] = []
     for a in sorted(present, key=_sort_key):
         if a.table in REFERENCES:
@@ -206,6 +213,9 @@ def comparison_pairs(keys: Iterable[CellKey]) -> list[tuple[CellKey, CellKey]]:
         if a.refurbish is None and a.wp_noise == 0 and a.table != "table3":
             if a.variant in LBW_VARIANTS:
                 wanted.append(a._replace(variant="ego"))
+                most = most_ego.get(a.suite, 0.0) if a.table == "table1" else 0.0
+                if a.budget is not None and most > a.budget:
+                    wanted.append(a._replace(variant="ego", budget=most))
             if a.variant == "lbw-late":
                 wanted.append(a._replace(variant="lbw-early"))
         elif a.refurbish is not None:
@@ -231,12 +241,14 @@ def _sort_key(k: CellKey) -> tuple:
 
 
 def comparison(a: CellKey, b: CellKey, diff: Mapping[str, Any]) -> dict[str, Any]:
-    """``{"a", "b", "budget", "suite", "diff", "ci95": [lo, hi], "episodes"}``"""
+    """``{"a", "b", "budget", "budget_b", "suite", "diff", "ci95": [lo, hi], "episodes"}``:
+    ``budget`` is A's, ``budget_b`` B's (they differ in the data-efficiency pairs)."""
     detailed = a.refurbish is not None  # refurbished vs not: both rows named in full
     return {
         "a": row_label(a, detailed),
         "b": row_label(b, detailed),
         "budget": a.budget,
+        "budget_b": b.budget,
         "suite": a.suite,
         "diff": diff["diff"],
         "ci95": diff["ci95"],
@@ -349,6 +361,8 @@ def comparisons_markdown(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     for c in rows:
         a, b = VARIANT_NAMES.get(c["a"], c["a"]), VARIANT_NAMES.get(c["b"], c["b"])
         budget = "-" if c["budget"] is None else f"{c['budget']:g} min"
+        if c["budget_b"] != c["budget"]:  # a data-efficiency pair
+            budget = f"{c['budget']:g} vs {c['budget_b']:g} min"
         lo, hi = c["ci95"]
         verdict = ("yes: A better" if lo > 0 else "yes: B better") if excludes_zero(c["ci95"]) else "no"
         lines.append(

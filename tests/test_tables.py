@@ -102,6 +102,7 @@ def test_comparisons_are_paired_over_the_same_episodes() -> None:
     )
     assert expected is not None and late == {
         "budget": 10.0,
+        "budget_b": 10.0,
         "a": "lbw-late",
         "b": "ego",
         "suite": "nc-regular",

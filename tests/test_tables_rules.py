@@ -210,25 +210,29 @@ def test_comparison_pairs_come_in_table_order() -> None:
         _k("table9", "ego", None, "ob"),
     ]
     got = [
-        (a.table, a.variant, a.budget, a.suite, a.refurbish, a.wp_noise, b.variant)
+        (a.table, a.variant, a.budget, a.suite, a.refurbish, a.wp_noise, b.variant, b.budget)
         for a, b in comparison_pairs(keys)
     ]
     assert got == [
-        ("table1", "lbw", 60, "nc-regular", None, 0.0, "ego"),
-        ("table1", "lbw", 10, "nc-regular", None, 0.0, "ego"),
-        ("table1", "lbw", 10, "nc-regular", 0.25, 0.0, "lbw"),
-        ("table1", "lbw", 10, "nc-regular", 0.5, 0.0, "lbw"),
-        ("table1", "abc", 10, "nc-regular", 0.5, 0.0, "abc"),
-        ("table1", "lbw", 10, "nc-dense", None, 0.0, "ego"),
-        ("table1", "lbw", 10, "ob", None, 0.0, "ego"),
-        ("table2", "lbw", 10, "t3-ob", None, 0.0, "ego"),
-        ("table2", "lbw", 0.5, "t3-ob", None, 0.0, "ego"),
-        ("table2", "lbw", None, "t3-ob", None, 0.0, "ego"),
-        ("table3", "lbw", 10, "nc-regular", 0.5, 1.0, "lbw"),
-        ("table3", "lbw", 10, "nc-regular", 0.5, 2.0, "lbw"),
+        ("table1", "lbw", 60, "nc-regular", None, 0.0, "ego", 60),
+        ("table1", "lbw", 10, "nc-regular", None, 0.0, "ego", 10),
+        # the data-efficiency pair: LbW on 10 minutes against Ego on the suite's most data
+        ("table1", "lbw", 10, "nc-regular", None, 0.0, "ego", 60),
+        ("table1", "lbw", 10, "nc-regular", 0.25, 0.0, "lbw", 10),
+        ("table1", "lbw", 10, "nc-regular", 0.5, 0.0, "lbw", 10),
+        ("table1", "abc", 10, "nc-regular", 0.5, 0.0, "abc", 10),
+        # no 60-minute Ego on NC-D or OB: no data-efficiency pair there
+        ("table1", "lbw", 10, "nc-dense", None, 0.0, "ego", 10),
+        ("table1", "lbw", 10, "ob", None, 0.0, "ego", 10),
+        # Table 2's budgets are not data budgets: no data-efficiency pair
+        ("table2", "lbw", 10, "t3-ob", None, 0.0, "ego", 10),
+        ("table2", "lbw", 0.5, "t3-ob", None, 0.0, "ego", 0.5),
+        ("table2", "lbw", None, "t3-ob", None, 0.0, "ego", None),
+        ("table3", "lbw", 10, "nc-regular", 0.5, 1.0, "lbw", 10),
+        ("table3", "lbw", 10, "nc-regular", 0.5, 2.0, "lbw", 10),
         # tables of other names come last; the reference rows among them are skipped
-        ("table9", "lbw", 60, "ob", None, 0.0, "ego"),
-        ("table9", "lbw", None, "ob", None, 0.0, "ego"),
+        ("table9", "lbw", 60, "ob", None, 0.0, "ego", 60),
+        ("table9", "lbw", None, "ob", None, 0.0, "ego", None),
     ]
 
 
@@ -316,15 +320,27 @@ FULL: dict[str, Any] = {
             "a": "lbw",
             "b": "ego",
             "budget": 10.0,
+            "budget_b": 10.0,
             "suite": "nc-regular",
             "diff": 12.0,
             "ci95": [0.6, 22.0],
             "episodes": 50,
         },
         {
+            "a": "lbw",
+            "b": "ego",
+            "budget": 5.0,
+            "budget_b": 10.0,
+            "suite": "ob",
+            "diff": -4.0,
+            "ci95": [-10.0, 2.0],
+            "episodes": 50,
+        },
+        {
             "a": "lbw-late",
             "b": "lbw-early",
             "budget": None,
+            "budget_b": None,
             "suite": "t3-ob",
             "diff": -9.0,
             "ci95": [-15.0, -3.0],
@@ -334,6 +350,7 @@ FULL: dict[str, Any] = {
             "a": "lbw 10 min, noise 1 m, refurbish 0.5",
             "b": "lbw 10 min, noise 1 m",
             "budget": 2.5,
+            "budget_b": 2.5,
             "suite": "my-suite",
             "diff": 0.4,
             "ci95": [-0.6, 1.4],
@@ -376,6 +393,7 @@ Oracle success % [95 % CI]: nc-regular 96 [90, 100]
 | A - B | budget | suite | diff [95 % CI] | episodes | CI excludes 0 |
 |---|---|---|---|---|---|
 | LbW - Ego | 10 min | NC-R | +12 [+1, +22] | 50 | yes: A better |
+| LbW - Ego | 5 vs 10 min | OB | -4 [-10, +2] | 50 | no |
 | LbW + vis late - LbW + vis early | - | T3 OB | -9 [-15, -3] | 25 | yes: B better |
 | lbw 10 min, noise 1 m, refurbish 0.5 - lbw 10 min, noise 1 m | 2.5 min | my-suite | +0 [-1, +1] | 7 | no |
 

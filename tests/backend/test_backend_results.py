@@ -232,7 +232,9 @@ def test_a_thousand_results_stay_fast(tmp_path) -> None:
         table = crud.results_table(s, crud.ResultFilter())
         first = time.perf_counter() - t0
     assert table.count == 200 and all(c.n == 5 and c.episodes == 50 and c.ci95 for c in table.cells)
-    assert len(table.comparisons) == 200  # 3 LbW variants vs Ego + late vs early, 50 budget x suite
+    # 3 LbW variants vs Ego + late vs early, 50 budget x suite; and each LbW variant of the 9
+    # smaller budgets vs Ego on the largest, on the 4 Table 1 suites (the data-efficiency pairs)
+    assert len(table.comparisons) == 200 + 3 * 9 * 4
     _record(engine, _tags("ego", 9, suite="ob"), dict(enumerate([1] * 50)))
     with read_session(engine) as s:
         t0 = time.perf_counter()

@@ -93,9 +93,12 @@ def test_dashboard_results_launch_jobs_and_viewer(seeded: Seeded) -> None:
         expert = _cell(page, "expert", None, "nc-regular")
         assert expert.get_attribute("data-mean") == "98"
         assert _cell(page, "oracle", None, "nc-dense").get_attribute("data-mean") == "86"  # the oracle row
-        # the paired comparisons under Table 1: 3 LbW variants vs Ego + late vs early, per budget and suite
+        # the paired comparisons under Table 1: 3 LbW variants vs Ego + late vs early, per budget and
+        # suite, and each LbW variant on 30 and 10 minutes vs Ego on 60 (the data-efficiency pairs)
         comparisons = page.locator("#comparisons tbody tr")
-        assert comparisons.count() == 4 * 3 * 3
+        assert comparisons.count() == 4 * 3 * 3 + 3 * 2 * 3
+        budgets = page.locator('#comparisons tr[data-a="lbw-late"][data-b="ego"][data-suite="ob"] td')
+        assert "10 min vs 60 min" in budgets.all_inner_texts(), budgets.all_inner_texts()
         late = page.locator('#comparisons tr[data-a="lbw-late"][data-b="ego"][data-suite="nc-regular"]').first
         assert late.get_attribute("data-excludes-zero") in ("true", "false") and "[" in late.inner_text()
         assert page.locator("#table1 .paper").count() == 0

@@ -459,6 +459,10 @@ export function comparisonsOf(data, exclude, table) {
     && cellShown(c.b_cell, exclude));
 }
 
+/** A comparison's budget: one, or A's vs B's in a data-efficiency pair (LbW on less data vs Ego on the most). */
+const budgetOf = (c) => (c.budget_b === c.budget ? fmtBudget(c.budget)
+  : `${fmtBudget(c.budget)} vs ${fmtBudget(c.budget_b)}`);
+
 function comparisonsTable(ctx, tab) {
   const { meta } = ctx;
   const rows = comparisonsOf(ctx.data, ctx.settings.exclude, tab);
@@ -482,7 +486,7 @@ function comparisonsTable(ctx, tab) {
       const sure = excludesZero(c.ci95);
       return h("tr", { class: sure ? "excludes-zero" : "", "data-a": c.a, "data-b": c.b, "data-suite": c.suite,
         "data-diff": c.diff, "data-excludes-zero": String(sure) },
-      h("td", {}, side(c, c.a_cell)), h("td", {}, side(c, c.b_cell)), h("td", {}, fmtBudget(c.budget)),
+      h("td", {}, side(c, c.a_cell)), h("td", {}, side(c, c.b_cell)), h("td", {}, budgetOf(c)),
       h("td", { title: c.suite }, meta.suite_names[c.suite] || c.suite),
       h("td", { class: "num" }, fmtDiff(c.diff, c.ci95)), h("td", { class: "num" }, c.episodes),
       h("td", { class: "num" }, sure ? (c.ci95[0] > 0 ? "yes, A better" : "yes, B better") : "no"));

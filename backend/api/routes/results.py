@@ -55,10 +55,10 @@ def results_table(
     each: the mean and population std of the success % over the training seeds (``n``), and its
     95 % bootstrap CI over episodes and seeds (``ci95``). The runs of one seed are one sample set
     whose episodes are merged by id: no episode counts twice. ``comparisons``: the paper's paired
-    differences between cells (each LbW variant vs Ego, late vs early fusion, refurbished vs not)
-    over the episodes both ran, with their CIs. ``refurbish=none`` keeps the rows without
-    refurbishment; ``exclude_seed`` (repeatable) leaves training seeds out (the expert and oracle
-    rows have none and stay)."""
+    differences between cells (each LbW variant vs Ego at its budget and vs Ego on the most data,
+    late vs early fusion, refurbished vs not) over the episodes both ran, with their CIs.
+    ``refurbish=none`` keeps the rows without refurbishment; ``exclude_seed`` (repeatable) leaves
+    training seeds out (the expert and oracle rows have none and stay)."""
     beta, no_beta = _beta(refurbish)
     filters = crud.ResultFilter(
         variant=variant,
