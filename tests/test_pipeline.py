@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pydantic
 import pytest
@@ -68,6 +69,15 @@ def test_expansion_shares_data_and_ego_models() -> None:
     assert len(benches) == (4 + 16 + 2) * 3  # every model, the expert and the oracle on three suites
     assert {s.tags["table"] for s in benches} == {"table1", "table3", "expert", "oracle"}
     assert len(expand(PRESETS["paper"])) > len(expand(PRESETS["quick"])) > 0
+
+
+def test_the_documented_paper_subset_is_made_of_paper_preset_steps_only() -> None:
+    """docs/specs/paper_table1_ego_late.json (docs/results.md) runs a part of the paper preset: its
+    every step has a paper step's key, so a later paper run in the same runs folder reuses them."""
+    spec_file = Path(__file__).parents[1] / "docs" / "specs" / "paper_table1_ego_late.json"
+    subset = expand(AblationSpec.model_validate_json(spec_file.read_text()))
+    paper = {s.key for s in expand(PRESETS["paper"])}
+    assert len(subset) == 57 and all(s.key in paper for s in subset)
 
 
 def test_training_options_and_the_data_seed_reach_every_step_they_concern() -> None:
