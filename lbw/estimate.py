@@ -11,6 +11,7 @@ of steps that must run one after the other), so it is a lower bound when steps d
 from __future__ import annotations
 
 import json
+import math
 import statistics
 from collections import defaultdict
 from collections.abc import Iterable
@@ -99,6 +100,15 @@ def measured_rates(runs: Path) -> Rates:
     )
 
 
+def _epoch_samples_per_minute(rates: Rates, variant: str) -> float | None:
+    """An epoch's samples per collected minute for ``variant``: its own measurement, else another
+    LbW variant's (every LbW variant trains on the same ego and watched-car samples)."""
+    own = rates.samples_per_minute.get(variant)
+    if own is not None or variant == "ego":
+        return own
+    return next((v for k, v in sorted(rates.samples_per_minute.items()) if k != "ego"), None)
+
+
 def _seconds(step: Step, rates: Rates) -> float:
     cfg = step.config
     if isinstance(cfg, CollectStep):
@@ -111,12 +121,15 @@ def _seconds(step: Step, rates: Rates) -> float:
             raise RatesError("no stored model to measure the training rate from")
         train = cfg.train_config()
         drawn = float(train.sample_budget)
+        per_minute = _epoch_samples_per_minute(rates, str(train.variant))
+        minutes = cfg.data.minutes if isinstance(cfg.data, CollectStep) else None
         if train.epochs is not None:  # epochs over the data: its size at the measured samples per minute
-            per_minute = rates.samples_per_minute.get(str(train.variant))
-            minutes = cfg.data.minutes if isinstance(cfg.data, CollectStep) else None
             if per_minute is None or minutes is None:
                 raise RatesError(f"no stored {train.variant} model to measure an epoch's samples from")
             drawn = train.epochs * per_minute * minutes
+        elif per_minute is not None and minutes is not None:  # a budget is rounded up to whole epochs
+            epoch = per_minute * minutes
+            drawn = max(1, math.ceil(drawn / epoch)) * epoch
         return drawn * rates.train_s_per_sample
     assert isinstance(cfg, BenchStep)
     kind = _agent_kind(cfg.model if isinstance(cfg.model, str) else "model")

@@ -12,7 +12,7 @@ from tiny_spec import TINY
 from typer.testing import CliRunner
 
 from lbw.cli import app
-from lbw.estimate import RatesError, estimate, measured_rates
+from lbw.estimate import Rates, RatesError, estimate, measured_rates
 from lbw.pipeline import AblationSpec, StepKind, expand
 
 
@@ -68,7 +68,9 @@ def test_a_plans_hours_are_its_work_over_the_workers_or_its_critical_path(tmp_pa
     rates = measured_rates(runs)
     steps = expand(AblationSpec.model_validate({**TINY, "expert": True, "oracle": True}))
     one, two = estimate(steps, rates, 1), estimate(steps, rates, 2)
-    episode = {"collect": 0.1 * 3.5, "train": 64 * 0.002}
+    # 64 samples asked of a 0.1-minute collection (10 ego samples an epoch at the measured 100 per
+    # minute) are 7 whole epochs: 70 samples drawn
+    episode = {"collect": 0.1 * 3.5, "train": 70 * 0.002}
     bench = {"expert": 200 * 0.001, "oracle": 200 * 0.002, "model": (410 / 3) * 0.01}  # one episode each
     total = episode["collect"] + episode["train"] + sum(bench.values())
     assert one["cpu_hours"] == one["hours"] == pytest.approx(total, abs=0.005)
@@ -85,6 +87,24 @@ def test_a_plans_hours_are_its_work_over_the_workers_or_its_critical_path(tmp_pa
     collect.config.path().mkdir(parents=True)
     (collect.config.path() / "meta.json").write_text("{}")  # a stored step costs nothing
     assert estimate(steps, rates, 1)["parts"]["collect"] == {"steps": 1, "to_run": 0, "cpu_hours": 0.0}
+
+
+def test_a_sample_budget_costs_whole_epochs_of_the_variants_samples(tmp_path, monkeypatch) -> None:
+    """Training rounds a sample budget up to whole epochs (lbw.train.bc), and every LbW variant
+    draws the same samples: a variant never measured takes another LbW variant's epoch, and Ego,
+    whose samples are fewer, only its own."""
+    monkeypatch.setenv("LBW_RUNS_DIR", str(tmp_path / "runs"))
+    steps = {("model", "nc-empty"): 1.0, ("expert", "nc-empty"): 1.0, ("oracle", "nc-empty"): 1.0}
+    free = {"model": 0.0, "expert": 0.0, "oracle": 0.0}  # only the training costs
+    rates = Rates({"dense": 0.0}, 1.0, free, steps, {"lbw-late": 300.0})
+
+    def trained(variant: str) -> float:
+        plan = expand(AblationSpec.model_validate({**TINY, "variants": [variant]}))
+        return estimate(plan, rates, 1)["parts"]["train"]["cpu_hours"] * 3600
+
+    # 0.1 minutes of LbW-late samples at 300 a minute: epochs of 30; 64 asked are 3 epochs, 90 drawn
+    assert trained("lbw") == pytest.approx(90, abs=2) and trained("lbw-early") == pytest.approx(90, abs=2)
+    assert trained("ego") == pytest.approx(64, abs=2)  # no Ego epoch measured: the budget as asked
 
 
 def test_what_is_missing_from_the_rates_is_named(tmp_path, monkeypatch) -> None:
