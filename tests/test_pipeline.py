@@ -71,13 +71,17 @@ def test_expansion_shares_data_and_ego_models() -> None:
     assert len(expand(PRESETS["paper"])) > len(expand(PRESETS["quick"])) > 0
 
 
-def test_the_documented_paper_subset_is_made_of_paper_preset_steps_only() -> None:
-    """docs/specs/paper_table1_ego_late.json (docs/results.md) runs a part of the paper preset: its
-    every step has a paper step's key, so a later paper run in the same runs folder reuses them."""
-    spec_file = Path(__file__).parents[1] / "docs" / "specs" / "paper_table1_ego_late.json"
-    subset = expand(AblationSpec.model_validate_json(spec_file.read_text()))
+SPECS = Path(__file__).parents[1] / "docs" / "specs"
+
+
+@pytest.mark.parametrize(("name", "steps"), [("paper_table1_ego_late", 57), ("paper_table1_10min", 56)])
+def test_the_documented_paper_parts_are_made_of_paper_preset_steps_only(name: str, steps: int) -> None:
+    """The specs in docs/specs (docs/results.md) run parts of the paper preset: their every step has
+    a paper step's key, so a later paper run in the same runs folder reuses them."""
+    part = expand(AblationSpec.model_validate_json((SPECS / f"{name}.json").read_text()))
     paper = {s.key for s in expand(PRESETS["paper"])}
-    assert len(subset) == 57 and all(s.key in paper for s in subset)
+    assert len(part) == steps and all(s.key in paper for s in part)
+    assert sorted(p.stem for p in SPECS.glob("*.json")) == ["paper_table1_10min", "paper_table1_ego_late"]
 
 
 def test_training_options_and_the_data_seed_reach_every_step_they_concern() -> None:

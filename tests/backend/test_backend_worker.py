@@ -25,7 +25,11 @@ from backend.main import create_app
 from backend.models import BenchResult, Episode
 
 LONG = {**TINY, "budgets": [5.0]}  # its collect step drives 5 simulated minutes (tens of seconds)
-FAST = {"heartbeat_s": 0.3, "stale_after_s": 3.0, "poll_s": 0.2}
+# a worker is dead after STALE_S without a heartbeat: short for fast tests, long enough that two
+# cores busy with other work (a second test run, an ablation) do not starve a live one past it
+# (3 s did: every attempt of a job reaped while its worker lived)
+STALE_S = 8.0
+FAST = {"heartbeat_s": 0.3, "stale_after_s": STALE_S, "poll_s": 0.2}
 FINAL = {"succeeded", "failed", "cancelled"}
 
 
@@ -78,7 +82,7 @@ def _serve(runs: Path, port: int) -> subprocess.Popen:
         "LBW_RUNS_DIR": str(runs),
         "LBW_WORKERS": "2",
         "LBW_HEARTBEAT_S": "0.3",
-        "LBW_STALE_AFTER_S": "3",
+        "LBW_STALE_AFTER_S": str(STALE_S),
         "LBW_POLL_S": "0.2",
     }
     cmd = [sys.executable, "-m", "lbw.cli", "serve", "--port", str(port)]
@@ -181,7 +185,7 @@ def test_kill_9_of_a_worker_requeues_its_job_and_the_queue_goes_on(runs) -> None
         requeued = _wait(
             lambda: _job(client, collect["id"]),
             lambda j: "stopped heart-beating" in j["message"] or j["attempts"] == 2,
-            3.0 + 10,
+            STALE_S + 10,
             "the job to be re-queued",
         )
         assert requeued["status"] in ("queued", "running") and requeued["error"] is None
