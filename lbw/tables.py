@@ -184,10 +184,15 @@ def paper_table3(row: str) -> dict[str, tuple[int, int]]:
     return PAPER_TABLE3["refurbished" if ", refurbish " in row else "noisy"]
 
 
+def _plain(key: CellKey) -> bool:
+    """A row without refurbishment or waypoint noise."""
+    return key.refurbish is None and key.wp_noise == 0
+
+
 def row_label(key: CellKey, detailed: bool = False) -> str:
     """How a comparison names a cell: its variant, or (``detailed``, and for noisy rows) its
     Table 3 row."""
-    if not detailed and key.refurbish is None and key.wp_noise == 0 and key.table != "table3":
+    if not detailed and _plain(key) and key.table != "table3":
         return key.variant
     return table3_row(key._asdict())
 
@@ -202,15 +207,14 @@ def comparison_pairs(keys: Iterable[CellKey]) -> list[tuple[CellKey, CellKey]]:
     present = set(keys)
     most_ego: dict[str, float] = {}  # suite -> the largest budget of a plain Table 1 Ego row
     for k in present:
-        plain = k.refurbish is None and k.wp_noise == 0
-        if k.table == "table1" and k.variant == "ego" and plain and k.budget:
+        if k.table == "table1" and k.variant == "ego" and _plain(k) and k.budget:
             most_ego[k.suite] = max(k.budget, most_ego.get(k.suite, 0.0))
     pairs: list[tuple[CellKey, CellKey]] = []
     for a in sorted(present, key=_sort_key):
         if a.table in REFERENCES:
             continue
         wanted: list[CellKey] = []
-        if a.refurbish is None and a.wp_noise == 0 and a.table != "table3":
+        if _plain(a) and a.table != "table3":
             if a.variant in LBW_VARIANTS:
                 wanted.append(a._replace(variant="ego"))
                 most = most_ego.get(a.suite, 0.0) if a.table == "table1" else 0.0

@@ -60,9 +60,9 @@ class LidarScan:
         counts = self.hit_counts(kind)
         return {int(i): int(counts[i]) for i in np.nonzero(counts)[0]}
 
-    def hit_counts(self, kind: HitKind, objects: int = 0) -> np.ndarray:
-        """``(max(objects, largest index hit + 1),)`` how many rays hit each object of ``kind``."""
-        return np.bincount(self.index[self.kind == kind], minlength=objects)
+    def hit_counts(self, kind: HitKind) -> np.ndarray:
+        """``(largest index hit + 1,)`` how many rays hit each object of ``kind``."""
+        return np.bincount(self.index[self.kind == kind])
 
 
 @dataclass(frozen=True)
