@@ -19,9 +19,12 @@ Lateral (:class:`Lateral`):
 The aim waypoint (1-based) is set per command (``aim_left``, ``aim_right``, ``aim_other``).
 
 Longitudinal (:class:`Longitudinal`):
-- ``lbc``: LBC's: target speed = mean spacing of the origin and the first ``speed_waypoints``
-  waypoints over ``waypoint_dt``; a throttle PID on the shortfall, clipped to 0.25 m/s (so it
-  accelerates at ~0.6 m/s^2); a gentle brake only when more than 2 m/s too fast.
+- ``lbc``: LBC-like: target speed = mean spacing of the origin and the first ``speed_waypoints``
+  waypoints over ``waypoint_dt``; a throttle PID with the gains of LBC's bird's-eye agent
+  (1.0, 0.1, 2.5) on the shortfall, clipped to 0.25 m/s and to throttle 0.75 as the PID agents
+  descended from LBC do (TransFuser's ``clip_delta`` and ``max_throttle``; LBC's own bird's-eye
+  agent clips neither), so it accelerates at ~0.6 m/s^2; a gentle brake only when more than
+  2 m/s too fast (ours: LBC only brakes below its stop threshold).
 - ``proportional``: acceleration ``speed_gain * (target - speed)`` both ways, turned into throttle
   or brake through the vehicle's own acceleration and braking limits.
 - ``plan``: the waypoints' distances along their path are fitted with ``s(t) = v t + a t^2 / 2``
@@ -30,7 +33,9 @@ Longitudinal (:class:`Longitudinal`):
 
 Every mode brakes fully when the target speed is under ``brake_speed`` (the plan is to stand).
 PIDs follow LBC: the integral is the mean error over a short window, the derivative the change
-over one step.
+over one step (LBC's window starts full of zeros, ours empty: the first steps' integral is the
+mean of the errors seen so far, not diluted by zeros). LBC aims at waypoint 3 for left turns and
+2 otherwise; our aims were chosen on the oracle (docs/policy.md).
 """
 
 from __future__ import annotations
