@@ -256,6 +256,35 @@ def test_models_model_compare_datasets_dataset_and_exports(registry) -> None:
         assert not console.dashboard, console.dashboard
 
 
+def test_a_filter_answer_that_arrives_late_is_dropped(registry) -> None:
+    """The Models table draws the latest filter's answer only (web/js/util.js latestFetcher): the
+    answer for "Ego", held back until the answer for late fusion has been drawn, changes nothing
+    when it lands at last."""
+    runs, db, _ = registry
+    with serve(runs, db, workers=0) as url, browser_page() as (page, console):
+        late = sorted(m["id"] for m in _api(url, "/models")["data"] if m["variant"] == "lbw-late")
+        assert late and len(late) != 2  # the ego filter's answer (2 rows) would show
+        held: list = []
+        page.route(lambda u: "/api/models?" in u and "variant=ego" in u, held.append)
+        page.goto(f"{url}/#/models")
+        _rows(page, "models-table", 6)
+        page.select_option("#models-variant", "ego")
+        for _ in range(100):
+            if held:
+                break
+            page.wait_for_timeout(50)
+        assert len(held) == 1, "the ego filter's request was not seen"
+        page.select_option("#models-variant", "lbw-late")
+        _rows(page, "models-table", len(late))
+        with page.expect_response(lambda r: "variant=ego" in r.url):
+            held[0].continue_()
+        page.wait_for_timeout(500)  # time for a wrong draw to happen
+        assert sorted(_ids(page, "models-table")) == late
+        assert page.get_attribute("#models-view", "aria-busy") is None
+        assert "variant=lbw-late" in page.url
+        assert not console.dashboard, console.dashboard
+
+
 def test_a_tiny_training_grows_its_curve_then_compares_and_shows_its_data(tmp_path) -> None:
     """Two small trainings (seeds 0 and 1) launched from the form on two real workers: a job's
     curve grows while it trains (polled every 2 s) and settles; its model's page has that curve;

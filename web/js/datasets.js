@@ -7,7 +7,7 @@ import { api } from "./api.js";
 import { getMeta, setQuery } from "./app.js";
 import { downloadCsv, downloadJson, exportName } from "./export.js";
 import { PAGE, fetchAll, kvList, metaWarning } from "./models.js";
-import { h, clear, appendAll, distinct, fmtBudget, fmtNum, fmtTime, sortBy, emptyState, errorBox, loadInto } from "./util.js";
+import { h, clear, appendAll, distinct, fmtBudget, fmtNum, fmtTime, sortBy, emptyState, errorBox, latestFetcher, loadInto } from "./util.js";
 
 const FILTERS = [["town", "Town"], ["minutes", "Minutes"], ["seed", "Data seed"], ["ablation", "Ablation"]];
 const none = (v) => v === null || v === undefined;
@@ -82,23 +82,14 @@ export async function renderDatasets(root, { query }) {
   const controls = h("div", { class: "panel", role: "search", "aria-label": "Dataset filters" });
   const view = h("div", { id: "datasets-view", "aria-live": "polite" });
   body.append(controls, view);
-  let shown = all.data, asked = 0;
-
-  async function refetch() {
-    const mine = ++asked;
+  let shown = all.data;
+  const refetch = latestFetcher(view, async () => {
     const params = Object.fromEntries(FILTERS.map(([k]) => [k, state[k]]).filter(([, v]) => v !== ""));
-    view.setAttribute("aria-busy", "true");
-    try {
-      const rows = Object.keys(params).length ? (await fetchAll("/datasets", params)).data : all.data;
-      if (mine !== asked) return;
-      shown = rows;
-      drawTable();
-    } catch (err) {
-      if (mine === asked) clear(view).append(errorBox(err));
-    } finally {
-      if (mine === asked) view.removeAttribute("aria-busy");
-    }
-  }
+    return Object.keys(params).length ? (await fetchAll("/datasets", params)).data : all.data;
+  }, (rows) => {
+    shown = rows;
+    drawTable();
+  });
 
   function drawControls() {
     clear(controls);

@@ -8,7 +8,8 @@ import { getMeta, setQuery } from "./app.js";
 import { trainingFigures } from "./curves.js";
 import { downloadCsv, downloadJson, exportName } from "./export.js";
 import {
-  h, clear, appendAll, distinct, pct, fmtBudget, fmtBeta, fmtNum, fmtTime, fmtValue, flatten, sortBy, emptyState, errorBox, loadInto,
+  h, clear, appendAll, distinct, pct, fmtBudget, fmtBeta, fmtNum, fmtTime, fmtValue, flatten, sortBy, emptyState, errorBox,
+  latestFetcher, loadInto,
 } from "./util.js";
 
 export const PAGE = 50;
@@ -103,23 +104,14 @@ export async function renderModels(root, { query }) {
   const controls = h("div", { class: "panel", role: "search", "aria-label": "Model filters" });
   const view = h("div", { id: "models-view", "aria-live": "polite" });
   body.append(controls, view);
-  let shown = all.data, asked = 0;
-
-  async function refetch() {
-    const mine = ++asked;
+  let shown = all.data;
+  const refetch = latestFetcher(view, async () => {
     const params = Object.fromEntries(API_FILTERS.map(([k]) => [k, state[k]]).filter(([, v]) => v !== ""));
-    view.setAttribute("aria-busy", "true");
-    try {
-      const rows = Object.keys(params).length ? (await fetchAll("/models", params)).data : all.data;
-      if (mine !== asked) return;
-      shown = rows.filter((m) => LOCAL_FILTERS.every(([k]) => matches(m[k], state[k])));
-      drawTable();
-    } catch (err) {
-      if (mine === asked) clear(view).append(errorBox(err));
-    } finally {
-      if (mine === asked) view.removeAttribute("aria-busy");
-    }
-  }
+    return Object.keys(params).length ? (await fetchAll("/models", params)).data : all.data;
+  }, (rows) => {
+    shown = rows.filter((m) => LOCAL_FILTERS.every(([k]) => matches(m[k], state[k])));
+    drawTable();
+  });
 
   function drawControls() {
     clear(controls);

@@ -8,7 +8,7 @@ import { getMeta } from "./app.js";
 import { downloadCsv, downloadJson, exportName } from "./export.js";
 import {
   h, clear, store, distinct, fmt1, fmtCI, fmtDiff, excludesZero, pct, fmtBudget, fmtBeta, fmtTime, emptyState,
-  errorBox,
+  errorBox, latestFetcher,
 } from "./util.js";
 
 const DIMENSIONS = [
@@ -126,27 +126,17 @@ export async function renderResults(root, { query }) {
   const view = h("div", { id: "results-view" });
   const detail = h("div", { id: "cell-detail", "aria-live": "polite" });
   body.append(controls, view, detail);
-  let asked = 0;
   const redraw = () => {
     save();
     drawControls(controls, ctx, redraw, refetch);
     drawView(view, detail, ctx, redraw);
   };
-  async function refetch() {
-    const mine = ++asked;
-    view.setAttribute("aria-busy", "true");
-    try {
-      const fresh = (ctx.settings.exclude.seed || []).length ? await fetchResults(ctx.settings.exclude) : all;
-      if (mine !== asked) return; // a later change asked again
-      ctx.data = fresh;
-      ctx.selected = null;
-      redraw();
-    } catch (err) {
-      clear(view).append(errorBox(err));
-    } finally {
-      if (mine === asked) view.removeAttribute("aria-busy");
-    }
-  }
+  const refetch = latestFetcher(view, async () => ((ctx.settings.exclude.seed || []).length
+    ? fetchResults(ctx.settings.exclude) : all), (fresh) => {
+    ctx.data = fresh;
+    ctx.selected = null;
+    redraw();
+  });
   redraw();
   return null;
 }

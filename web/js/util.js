@@ -172,3 +172,22 @@ export async function loadInto(body, load) {
     body.removeAttribute("aria-busy");
   }
 }
+
+/** ``refetch()`` for a filtered view: each call runs ``load()`` with ``view`` marked busy and
+ * hands its answer to ``draw``, but only the latest call's: an older answer that arrives late is
+ * dropped, and so is its error (a failure of the latest call fills ``view``). */
+export function latestFetcher(view, load, draw) {
+  let asked = 0;
+  return async function refetch() {
+    const mine = ++asked;
+    view.setAttribute("aria-busy", "true");
+    try {
+      const answer = await load();
+      if (mine === asked) draw(answer);
+    } catch (err) {
+      if (mine === asked) clear(view).append(errorBox(err));
+    } finally {
+      if (mine === asked) view.removeAttribute("aria-busy");
+    }
+  };
+}
