@@ -119,8 +119,9 @@ def train_cmd(
     threads: Annotated[
         int | None,
         typer.Option(
-            help="CPU threads for torch (default: torch's own, every core); give each of several "
-            "trainings run at once its share, or they slow each other down many times over"
+            help="CPU threads torch trains with (default 1). The model depends on them, so they "
+            "are part of its key; give each of several trainings run at once its share, or they "
+            "slow each other down many times over"
         ),
     ] = None,
     as_json: JsonOpt = False,
@@ -152,6 +153,7 @@ def train_cmd(
         "speed_loss": speed_loss,
         "speed_dropout": speed_dropout,
         "keep_stopped": keep_stopped,
+        "threads": threads,
     }  # the TrainConfig fields an ablation sets through spec.train, as they are given here
     options = {k: v for k, v in given.items() if v is not None and v != getattr(TrainConfig, k)}
     try:
@@ -168,10 +170,6 @@ def train_cmd(
         step.train_config()  # refuses bad options before any work
     except (DatasetError, ValueError) as exc:
         fail(str(exc))
-    if threads is not None:
-        import torch
-
-        torch.set_num_threads(threads)
     with progress_bar() as bar:
         if step.val == VALIDATION_STEP and not step.val.is_done():
             task = bar.add_task("validation set (Town01, held out)", total=1000)

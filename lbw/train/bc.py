@@ -99,6 +99,11 @@ class TrainConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     # fine-tuning: the key of the model (runs/models/<key>) whose weights training starts from
     init: str | None = field(default=None, metadata=OMIT_DEFAULT)
+    # CPU threads torch trains with. The model depends on them (parallel sums add in another
+    # order: one epoch on 1 and on 2 threads ends up to 1.1 apart in some weight), so they are part
+    # of the key, and training sets them whatever its process had; 1 is what an ablation's
+    # workers have on 2 cores
+    threads: int = field(default=1, metadata=OMIT_DEFAULT)
 
     def __post_init__(self) -> None:
         if self.refurbish is not None and not 0.0 <= self.refurbish <= 1.0:
@@ -117,6 +122,8 @@ class TrainConfig:
             raise ValueError(f"speed_dropout must be in [0, 1), got {self.speed_dropout}")
         if (self.speed_loss > 0 or self.speed_dropout > 0) and not self.speed_input:
             raise ValueError("speed_loss and speed_dropout act on the speed input: set speed_input too")
+        if self.threads < 1:
+            raise ValueError(f"threads must be >= 1, got {self.threads}")
 
     def model_config(self, bev: BevConfig) -> ModelConfig:
         return ModelConfig.for_bev(
@@ -278,9 +285,26 @@ def train(
     """Train (or reuse) the model of ``cfg`` on ``data``; ``val``'s ego samples give ``val_l1``.
     ``on_curve`` gets the training curve so far (:func:`_fit`) as it grows."""
     key = model_key(cfg, data, val)
-    path = model_dir(key)
     if (stored := stored_model(key)) is not None:
         return stored
+    before = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    try:
+        return _train(cfg, data, key, val, device, on_progress, on_curve)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _train(
+    cfg: TrainConfig,
+    data: StoredDataset,
+    key: str,
+    val: StoredDataset | None,
+    device: str,
+    on_progress: Progress | None,
+    on_curve: CurveReport | None,
+) -> TrainResult:
+    path = model_dir(key)
     report = on_progress or (lambda f, m: None)
     dev = resolve_device(device)
     t0 = time.perf_counter()

@@ -13,7 +13,7 @@ from lbw.train import bc
 def one_thread():
     """Tiny networks run fastest on one thread, and a process that never started torch's thread
     pool can be forked safely (mutmut forks one per mutant). The test_bc_*.py modules use it
-    (``pytestmark``); test_train.py trains real networks on every thread."""
+    (``pytestmark``); training itself runs on its config's threads (1 unless set)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     yield

@@ -37,6 +37,7 @@ pytestmark = pytest.mark.usefixtures("one_thread")
         (dict(speed_input=True, speed_dropout=-0.1), "speed_dropout must be in [0, 1), got -0.1"),
         (dict(speed_loss=0.5), "speed_loss and speed_dropout act on the speed input: set speed_input too"),
         (dict(speed_dropout=0.5), "speed_loss and speed_dropout act on the speed input: set speed_input too"),
+        (dict(threads=0), "threads must be >= 1, got 0"),
     ],
 )
 def test_a_config_that_breaks_a_rule_says_which(kw, message) -> None:

@@ -165,3 +165,24 @@ def test_the_network_trains_on_the_device_channels_last(fake_data, monkeypatch) 
     meta = result.meta
     assert (meta["device"], meta["val"], meta["val_dataset"]) == ("meta", None, None)
     assert result.checkpoint.is_file() and result.summary()["val_l1"] is None
+
+
+def test_training_runs_on_its_configs_threads_which_key_the_model(fake_data, monkeypatch) -> None:
+    """The weights depend on torch's thread count, so a model trained on 3 threads has its own
+    key (and 1 thread, the default, keeps the keys made before the field existed); training
+    sets the config's threads whatever its process had, and gives the process its own back."""
+    seen: list[int] = []
+
+    def skip(model, dataset, cfg, dev, val_set, progress, on_curve=None):
+        seen.append(torch.get_num_threads())
+        model.to_empty(device="cpu")
+        return {"epochs": 1, "steps": 0, "samples_per_s": 0.0, "history": [], "loss_curve": []}
+
+    monkeypatch.setattr(bc, "_fit", skip)
+    data = _train_data()
+    assert "threads" not in config_dict(TrainConfig(variant=Variant.EGO))
+    one = train(TrainConfig(variant=Variant.EGO), data, device="meta")
+    three = train(TrainConfig(variant=Variant.EGO, threads=3), data, device="meta")
+    assert seen == [1, 3] and torch.get_num_threads() == 1
+    assert one.path != three.path and three.meta["config"]["threads"] == 3
+    assert one.path.name == model_key(TrainConfig(variant=Variant.EGO), data, None)

@@ -1,8 +1,10 @@
-"""Training: the loss falls, refurbishment's limits, caching, LAV's loss, the ``lbw train`` CLI."""
+"""Training: the loss falls, refurbishment's limits, caching, LAV's loss, the ``lbw train`` CLI.
+Real networks on collected data, on their configs' one thread (TrainConfig.threads)."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from dataclasses import replace
 
 import numpy as np
@@ -198,7 +200,9 @@ def test_speed_head_learns_the_speed_and_dropout_hides_it(data) -> None:
     """With ``speed_loss`` the network grows a head that reads the current speed off the BEV
     features, and training brings its error down; with ``speed_dropout`` the model is another one
     (the speed input is hidden from some samples)."""
-    cfg = replace(FAST, variant=Variant.EGO, speed_input=True, speed_loss=1.0, epochs=4)
+    # 8 epochs: on 4 the head beat the mean speed for 1 of 6 seeds x thread counts (by luck, on
+    # the 2 threads this test used to train with), on 8 for all 6 (error 0.79-1.14 m/s vs 1.81)
+    cfg = replace(FAST, variant=Variant.EGO, speed_input=True, speed_loss=1.0, epochs=8)
     result = train(cfg, data)
     model = load_checkpoint(result.checkpoint).model
     assert model.config.speed_input and model.config.speed_head
@@ -249,14 +253,7 @@ def test_cli_train_json_and_errors(data) -> None:
     assert summary["variant"] == "ego" and summary["epochs"] == 1 and summary["val_l1"] > 0
     assert summary["samples_requested"] is None  # epochs given, no sample budget
     assert summary["samples_trained"] == summary["train_samples"]
-    threads = torch.get_num_threads()
-    try:
-        budget = runner.invoke(
-            app, [*args[:-4], "--samples", "3", "--val", str(data.path), "--threads", "1", "--json"]
-        )
-        assert torch.get_num_threads() == 1  # the training ran on the threads it was given
-    finally:
-        torch.set_num_threads(threads)
+    budget = runner.invoke(app, [*args[:-4], "--samples", "3", "--val", str(data.path), "--json"])
     assert budget.exit_code == 0, budget.output
     rounded = json.loads(budget.stdout.strip().splitlines()[-1])
     per_epoch = rounded["samples_trained"] // rounded["epochs"]
@@ -266,6 +263,11 @@ def test_cli_train_json_and_errors(data) -> None:
     assert bad.exit_code == 2 and "unknown variant" in bad.output
     missing = runner.invoke(app, ["train", "--variant", "ego", "--data", "/no/such/dataset"])
     assert missing.exit_code == 2 and "not a dataset folder" in missing.output
+    two = runner.invoke(app, [*args, "--seed", "4", "--threads", "2", "--json"])  # another model
+    assert two.exit_code == 0, two.output
+    two_summary = json.loads(two.stdout.strip().splitlines()[-1])
+    assert two_summary["model"] != summary["model"] and not two_summary["reused"]
+    assert json.loads((Path(two_summary["model"]).parent / "meta.json").read_text())["config"]["threads"] == 2
     no_threads = runner.invoke(app, [*args, "--threads", "0"])
     assert no_threads.exit_code == 2 and "--threads must be >= 1" in no_threads.output
     beta = runner.invoke(app, ["train", "--variant", "lbw", "--data", str(data.path), "--refurbish", "2"])
