@@ -4,8 +4,8 @@ Real networks on collected data, on their configs' one thread (TrainConfig.threa
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
