@@ -216,12 +216,20 @@ def ablate_cmd(
     start = time.perf_counter()
     with progress_bar() as bar:
         task = bar.add_task(f"ablation: {len(steps)} steps", total=len(steps))
+        began: dict[str, float] = {}  # started steps' clocks
+        finished = [0]
 
         def on_step(step, status, result) -> None:
+            # a line per start and per finish, so a log without the bar shows where a long plan is
             if status == "started":
+                began[step.key] = time.perf_counter()
                 err.print(f"  start  {step.label}", highlight=False)
-            else:
-                bar.advance(task)
+                return
+            bar.advance(task)
+            finished[0] += 1
+            took = time.perf_counter() - began.pop(step.key, time.perf_counter())
+            how = "reused" if (result or {}).get("reused") else f"{took:.0f} s"
+            err.print(f"  done   {step.label} ({how}) [{finished[0]}/{len(steps)}]", highlight=False)
 
         try:
             results = run_plan(steps, workers=workers, on_step=on_step)

@@ -206,6 +206,9 @@ def test_tiny_plan_runs_end_to_end_and_fills_the_tables(tmp_path, monkeypatch) -
     out = tmp_path / "results.json"
     result = CliRunner().invoke(app, ["ablate", "--spec", str(spec_file), "--out", str(out), "--json"])
     assert result.exit_code == 0, result.output
+    lines = [ln.strip() for ln in result.stderr.splitlines() if ln.strip().startswith("done ")]
+    assert len(lines) == len(steps) and lines[-1].endswith(f"[{len(steps)}/{len(steps)}]")
+    assert all("(reused)" in ln for ln in lines), lines  # every step was stored already
     written = json.loads(out.read_text())
     assert written["table1"] == table["table1"] and written["expert"] == table["expert"]
     assert written["oracle"] == table["oracle"] and written["comparisons"] == table["comparisons"]
