@@ -74,14 +74,20 @@ def test_expansion_shares_data_and_ego_models() -> None:
 SPECS = Path(__file__).parents[1] / "docs" / "specs"
 
 
-@pytest.mark.parametrize(("name", "steps"), [("paper_table1_ego_late", 57), ("paper_table1_10min", 56)])
+@pytest.mark.parametrize(
+    ("name", "steps"), [("paper_table1_ego_late", 57), ("paper_table1_10min", 56), ("paper_table1", 154)]
+)
 def test_the_documented_paper_parts_are_made_of_paper_preset_steps_only(name: str, steps: int) -> None:
     """The specs in docs/specs (docs/results.md) run parts of the paper preset: their every step has
     a paper step's key, so a later paper run in the same runs folder reuses them."""
     part = expand(AblationSpec.model_validate_json((SPECS / f"{name}.json").read_text()))
     paper = {s.key for s in expand(PRESETS["paper"])}
     assert len(part) == steps and all(s.key in paper for s in part)
-    assert sorted(p.stem for p in SPECS.glob("*.json")) == ["paper_table1_10min", "paper_table1_ego_late"]
+    assert sorted(p.stem for p in SPECS.glob("*.json")) == [
+        "paper_table1",
+        "paper_table1_10min",
+        "paper_table1_ego_late",
+    ]
 
 
 def test_training_options_and_the_data_seed_reach_every_step_they_concern() -> None:
