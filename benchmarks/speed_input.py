@@ -63,7 +63,7 @@ def _train(cfg: TrainConfig) -> str:
     torch.set_num_threads(1)
     data = read_dataset(collect(DATA).path)
     val = read_dataset(collect(VALIDATION).path)
-    return str(train(cfg, data, val=val, device="cpu").path)
+    return str(train(cfg, data, val=val).path)
 
 
 def drive_off(model_path: str) -> dict[str, float | int]:

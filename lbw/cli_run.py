@@ -115,7 +115,13 @@ def train_cmd(
         str,
         typer.Option(help="Validation dataset; 'standard' collects the held-out Town01 one; 'none'"),
     ] = "standard",
-    device: Annotated[str, typer.Option(help="auto (CUDA if present) | cpu | cuda")] = "auto",
+    device: Annotated[
+        str,
+        typer.Option(
+            help="auto (CUDA if present) | cpu | cuda | cuda:N. A model trained on a GPU differs "
+            "from the CPU one, so the device is part of its key"
+        ),
+    ] = "auto",
     threads: Annotated[
         int | None,
         typer.Option(
@@ -131,12 +137,13 @@ def train_cmd(
     minutes, dense traffic, data seed 100: the training town, never the test towns)."""
     from lbw.data.store import DatasetError
     from lbw.steps import VALIDATION_STEP, TrainStep
-    from lbw.train.bc import TrainConfig, Variant, WatchedLoss
+    from lbw.train.bc import TrainConfig, Variant, WatchedLoss, resolve_device, usable_device
 
     kind = choice(Variant, variant, "variant")
     choice(WatchedLoss, watched_loss, "--watched-loss")
     if device not in ("auto", "cpu") and not device.startswith("cuda"):
         fail(f"unknown --device {device!r}; choose auto, cpu or cuda")
+    device = resolve_device(device)
     if samples is not None and samples < 1:
         fail("--samples must be >= 1")
     if threads is not None and threads < 1:
@@ -154,6 +161,7 @@ def train_cmd(
         "speed_dropout": speed_dropout,
         "keep_stopped": keep_stopped,
         "threads": threads,
+        "device": device,
     }  # the TrainConfig fields an ablation sets through spec.train, as they are given here
     options = {k: v for k, v in given.items() if v is not None and v != getattr(TrainConfig, k)}
     try:
@@ -167,7 +175,7 @@ def train_cmd(
             val=VALIDATION_STEP if val == "standard" else None if val == "none" else dataset_step(val),
             options=tuple(options.items()),
         )
-        step.train_config()  # refuses bad options before any work
+        usable_device(step.train_config().device)  # refuses bad options before any work
     except (DatasetError, ValueError) as exc:
         fail(str(exc))
     with progress_bar() as bar:
@@ -176,9 +184,7 @@ def train_cmd(
             step.val.run(lambda f, m: bar.update(task, completed=int(1000 * f)))
         task = bar.add_task(f"train {variant}", total=1000)
         try:
-            summary = step.run(
-                lambda f, m: bar.update(task, completed=int(1000 * f), description=m), device=device
-            )
+            summary = step.run(lambda f, m: bar.update(task, completed=int(1000 * f), description=m))
         except ValueError as exc:
             fail(str(exc))
     emit(summary, as_json)

@@ -252,11 +252,11 @@ class TrainStep:
         self,
         on_progress: Progress | None = None,
         *,
-        device: str = "auto",
         on_curve: Callable[[dict[str, Any]], None] | None = None,
     ) -> dict[str, Any]:
-        """Train (its data and validation data must be stored; see ``needs``) or reuse;
-        ``on_curve`` gets the training curve as it grows (lbw.train.bc.train)."""
+        """Train (its data and validation data must be stored; see ``needs``) or reuse, on the
+        device its options name (CPU unless ``("device", ...)`` is one of them: the device is in
+        the key); ``on_curve`` gets the training curve as it grows (lbw.train.bc.train)."""
         from lbw.train.bc import train
 
         intact, remade = _check_before_reuse(self, lambda: [self.path()])
@@ -265,7 +265,7 @@ class TrainStep:
         else:
             val = self.val.read() if self.val is not None else None
             cfg, data = self.train_config(), self.data.read()
-            trained = train(cfg, data, val=val, device=device, on_progress=on_progress, on_curve=on_curve)
+            trained = train(cfg, data, val=val, on_progress=on_progress, on_curve=on_curve)
             result = trained.summary()
         return _with_digest(self, result, intact, remade)
 

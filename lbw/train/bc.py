@@ -104,6 +104,11 @@ class TrainConfig:
     # of the key, and training sets them whatever its process had; 1 is what an ablation's
     # workers have on 2 cores
     threads: int = field(default=1, metadata=OMIT_DEFAULT)
+    # the torch device it trains on ("cpu", "cuda", "cuda:1"; "auto" is resolved before a config
+    # is made, by :func:`resolve_device`). A model trained on a GPU differs from the CPU one (other
+    # kernels, other sums), so the device is part of the key: a CUDA model never lands under the
+    # key of the CPU model of the same config
+    device: str = field(default="cpu", metadata=OMIT_DEFAULT)
 
     def __post_init__(self) -> None:
         if self.refurbish is not None and not 0.0 <= self.refurbish <= 1.0:
@@ -124,6 +129,7 @@ class TrainConfig:
             raise ValueError("speed_loss and speed_dropout act on the speed input: set speed_input too")
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
+        _check_device(self.device)
 
     def model_config(self, bev: BevConfig) -> ModelConfig:
         return ModelConfig.for_bev(
@@ -172,10 +178,32 @@ class TrainResult:
         }
 
 
-def resolve_device(device: str) -> torch.device:
+def resolve_device(device: str) -> str:
+    """A training config's ``device`` for a user's choice: "auto" is "cuda" where this machine has
+    a CUDA device, else "cpu"; any other choice as given."""
     if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return device
+
+
+def _check_device(device: str) -> None:
+    if device == "auto":
+        raise ValueError('device "auto" is resolved before training (resolve_device): give cpu or cuda')
+    try:
+        torch.device(device)
+    except RuntimeError:
+        raise ValueError(f"unknown device {device!r}; give cpu, cuda or cuda:N") from None
+
+
+def usable_device(device: str) -> torch.device:
+    """``device`` as torch's, refused with a clear error where this machine does not have it."""
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"the model is to train on {device!r} but this machine has no CUDA device")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        count = torch.cuda.device_count()
+        raise ValueError(f"the model is to train on {device!r} but this machine has {count} CUDA device(s)")
+    return dev
 
 
 def model_key(cfg: TrainConfig, data: StoredDataset, val: StoredDataset | None) -> str:
@@ -278,19 +306,19 @@ def train(
     data: StoredDataset,
     *,
     val: StoredDataset | None = None,
-    device: str = "auto",
     on_progress: Progress | None = None,
     on_curve: CurveReport | None = None,
 ) -> TrainResult:
-    """Train (or reuse) the model of ``cfg`` on ``data``; ``val``'s ego samples give ``val_l1``.
-    ``on_curve`` gets the training curve so far (:func:`_fit`) as it grows."""
+    """Train (or reuse) the model of ``cfg`` on ``data`` and ``cfg.device``; ``val``'s ego
+    samples give ``val_l1``. ``on_curve`` gets the training curve so far (:func:`_fit`) as it
+    grows."""
     key = model_key(cfg, data, val)
     if (stored := stored_model(key)) is not None:
         return stored
     before = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
     try:
-        return _train(cfg, data, key, val, device, on_progress, on_curve)
+        return _train(cfg, data, key, val, on_progress, on_curve)
     finally:
         torch.set_num_threads(before)
 
@@ -300,13 +328,12 @@ def _train(
     data: StoredDataset,
     key: str,
     val: StoredDataset | None,
-    device: str,
     on_progress: Progress | None,
     on_curve: CurveReport | None,
 ) -> TrainResult:
     path = model_dir(key)
     report = on_progress or (lambda f, m: None)
-    dev = resolve_device(device)
+    dev = usable_device(cfg.device)
     t0 = time.perf_counter()
     bev = dataset_bev(data)
     dataset = BevDataset(
@@ -316,9 +343,7 @@ def _train(
         raise ValueError(f"dataset {data.path} has no {cfg.variant.source} samples to train on")
     refurbish_meta, progress = None, report
     if cfg.refurbish is not None:
-        refurbish_meta = _refurbish(
-            cfg, data, dataset, val, device, lambda f, m: report(0.3 * f, m), on_curve
-        )
+        refurbish_meta = _refurbish(cfg, data, dataset, val, dev, lambda f, m: report(0.3 * f, m), on_curve)
         progress = lambda f, m: report(0.32 + 0.68 * f, m)  # noqa: E731
     val_set = BevDataset(val, Source.EGO, augment=None, bev=bev) if val is not None else None
     torch.manual_seed(cfg.seed)
@@ -388,7 +413,7 @@ def _refurbish(
     data: StoredDataset,
     dataset: BevDataset,
     val: StoredDataset | None,
-    device: str,
+    dev: torch.device,
     report: Progress,
     on_curve: CurveReport | None = None,
 ) -> dict[str, Any]:
@@ -399,11 +424,9 @@ def _refurbish(
         cfg.ego_stage(ego_stage_init(cfg)),
         data,
         val=val,
-        device=device,
         on_progress=lambda f, m: report(f, f"ego model: {m}"),
         on_curve=None if on_curve is None else lambda c: on_curve({**c, "stage": "ego model"}),
     )
-    dev = resolve_device(device)
     ego_model = load_checkpoint(ego.checkpoint).model.to(dev)
     report(1.0, "refurbishing LbW labels")
     rows, labels = refurbished_labels(ego_model, dataset, cfg.refurbish, dev)

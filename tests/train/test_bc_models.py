@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import pytest
 import torch
-from bc_fakes import BEV, CPU, make_data
+from bc_fakes import BEV, make_data
 
 from lbw.artifacts import config_dict, config_hash
 from lbw.bev.render import BevConfig
@@ -102,10 +102,10 @@ def test_the_summary_of_a_trained_model(tmp_path) -> None:
 
 def test_devices(monkeypatch) -> None:
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    assert resolve_device("auto") == torch.device("cpu")
+    assert resolve_device("auto") == "cpu"
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
-    assert resolve_device("auto") == torch.device("cuda")
-    assert resolve_device("meta") == torch.device("meta") and resolve_device("cpu") == CPU
+    assert resolve_device("auto") == "cuda"
+    assert resolve_device("meta") == "meta" and resolve_device("cuda:1") == "cuda:1"
 
 
 # -- fine-tuning and writing models ---------------------------------------------------------------

@@ -81,8 +81,8 @@ def test_refurbishing_relabels_the_lbw_samples_with_the_stored_ego_model(
     monkeypatch.setattr(bc, "train", train_spy)
     dataset = FakeBevDataset(data, Source.BOTH, wp_noise=0.5, bev=BevConfig(**BEV))
     seen: list = []
-    meta = bc._refurbish(cfg, data, dataset, val, "cpu", lambda f, m: seen.append((f, m)))
-    assert trained == [(cfg.ego_stage(), data, {"val": val, "device": "cpu", "on_curve": None})]
+    meta = bc._refurbish(cfg, data, dataset, val, CPU, lambda f, m: seen.append((f, m)))
+    assert trained == [(cfg.ego_stage(), data, {"val": val, "on_curve": None})]
     assert loaded == [folder / "model.pt"] and ego.moved == [CPU] and devices == [CPU]
     # each label moves 0.75 x (prediction - observation) in x and in y: 14.625, 22.125, 0.375 m
     assert meta == {

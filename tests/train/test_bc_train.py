@@ -159,7 +159,7 @@ def test_the_network_trains_on_the_device_channels_last(fake_data, monkeypatch) 
         return {"epochs": 1, "steps": 0, "samples_per_s": 0.0, "history": [], "loss_curve": []}
 
     monkeypatch.setattr(bc, "_fit", skip)
-    result = train(TrainConfig(variant=Variant.EGO), _train_data(), device="meta")
+    result = train(TrainConfig(variant=Variant.EGO, device="meta"), _train_data())
     assert seen == [(torch.device("meta"), torch.device("meta"), True, None)]
     # without a validation set: no validation
     meta = result.meta
@@ -181,8 +181,27 @@ def test_training_runs_on_its_configs_threads_which_key_the_model(fake_data, mon
     monkeypatch.setattr(bc, "_fit", skip)
     data = _train_data()
     assert "threads" not in config_dict(TrainConfig(variant=Variant.EGO))
-    one = train(TrainConfig(variant=Variant.EGO), data, device="meta")
-    three = train(TrainConfig(variant=Variant.EGO, threads=3), data, device="meta")
+    one = train(TrainConfig(variant=Variant.EGO, device="meta"), data)
+    three = train(TrainConfig(variant=Variant.EGO, threads=3, device="meta"), data)
     assert seen == [1, 3] and torch.get_num_threads() == 1
     assert one.path != three.path and three.meta["config"]["threads"] == 3
-    assert one.path.name == model_key(TrainConfig(variant=Variant.EGO), data, None)
+    assert one.path.name == model_key(TrainConfig(variant=Variant.EGO, device="meta"), data, None)
+
+
+def test_the_device_keys_the_model_and_one_this_machine_lacks_is_refused(fake_data, monkeypatch) -> None:
+    """A model trained on a GPU differs from the CPU one, so the device is in its key (and the
+    default, CPU, keeps the keys made before the field existed); "auto" never reaches a config,
+    and a CUDA config on a machine without CUDA is refused before anything is written."""
+    data = _train_data()
+    cpu = TrainConfig(variant=Variant.EGO)
+    assert "device" not in config_dict(cpu)
+    devices = ("cpu", "cuda", "cuda:1")
+    keys = {d: model_key(TrainConfig(variant=Variant.EGO, device=d), data, None) for d in devices}
+    assert len(set(keys.values())) == 3 and keys["cpu"] == model_key(cpu, data, None)
+    for bad, said in (("auto", "resolved before training"), ("gpu", "unknown device 'gpu'")):
+        with pytest.raises(ValueError, match=said):
+            TrainConfig(device=bad)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(ValueError, match="this machine has no CUDA device"):
+        train(TrainConfig(variant=Variant.EGO, device="cuda"), data)
+    assert not bc.model_dir(keys["cuda"]).exists()

@@ -242,7 +242,7 @@ def test_config_errors() -> None:
         TrainConfig(wp_noise=-1)
 
 
-def test_cli_train_json_and_errors(data) -> None:
+def test_cli_train_json_and_errors(data, monkeypatch) -> None:
     runner = CliRunner()
     args = ["train", "--variant", "ego", "--data", str(data.path), "--epochs", "1", "--val", str(data.path)]
     out = runner.invoke(app, [*args, "--seed", "4", "--json"])
@@ -272,11 +272,18 @@ def test_cli_train_json_and_errors(data) -> None:
     assert no_threads.exit_code == 2 and "--threads must be >= 1" in no_threads.output
     beta = runner.invoke(app, ["train", "--variant", "lbw", "--data", str(data.path), "--refurbish", "2"])
     assert beta.exit_code == 2 and "beta" in beta.output
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    models = sorted((Path(summary["model"]).parent.parent).iterdir())
+    no_gpu = runner.invoke(app, [*args, "--device", "cuda"])
+    assert no_gpu.exit_code == 2 and "this machine has no CUDA device" in no_gpu.output
+    unknown = runner.invoke(app, [*args, "--device", "gpu"])
+    assert unknown.exit_code == 2 and "unknown --device 'gpu'" in unknown.output
+    assert sorted((Path(summary["model"]).parent.parent).iterdir()) == models  # nothing written
 
 
 def test_device_auto_picks_cuda_only_where_there_is_one() -> None:
     from lbw.train.bc import resolve_device
 
     want = "cuda" if torch.cuda.is_available() else "cpu"
-    assert resolve_device("auto").type == want
-    assert resolve_device("cpu").type == "cpu"
+    assert resolve_device("auto") == want
+    assert resolve_device("cpu") == "cpu"
