@@ -49,7 +49,7 @@ from lbw.steps import (
     run_step,
     step_from_dict,
 )
-from lbw.tables import markdown, tables
+from lbw.tables import markdown, paper_cells, tables
 from lbw.train.bc import Variant
 
 Progress = Callable[[float, str], None]
@@ -238,7 +238,8 @@ def results_report(
     commands: list[str],
 ) -> dict[str, Any]:
     """The JSON of a plan's results: the spec, the tables (with the reference rows and the paired
-    comparisons), every model's validation figures, and the code versions that made the
+    comparisons), the paper's numbers for the cells it has (``paper``, :func:`lbw.tables.paper_cells`),
+    every model's validation figures, and the code versions that made the
     artifacts. Everything in it is read from the artifacts, so the same artifacts give the same
     bytes."""
     models = []
@@ -260,11 +261,13 @@ def results_report(
             if isinstance(c := r.get("code"), dict)
         }
     )
+    cells = tables(bench_rows(steps, results))
     return {
         "preset": preset_name,
         "spec": spec.model_dump(mode="json"),
         "commands": commands,
-        **tables(bench_rows(steps, results)),
+        **cells,
+        "paper": paper_cells(cells),  # the paper's numbers beside the cells it has
         "models": models,
         "steps": len(steps),
         "artifact_code": made_by,  # the checkouts that collected, trained and benchmarked

@@ -301,6 +301,34 @@ def tables(rows: Iterable[tuple[Mapping[str, Any], Mapping[str, Any]]]) -> dict[
     return out
 
 
+def paper_cells(out: Mapping[str, Any]) -> dict[str, Any]:
+    """The paper's numbers for those cells of ``out`` (:func:`tables`) that the paper has, in the
+    shape of the tables: ``table1`` variant -> budget -> suite -> ``{"mean", "std"}``, ``table2``
+    variant -> suite -> ``{"mean"}`` (our copy of the paper's Table 2 has its means only),
+    ``table3`` row -> suite -> ``{"mean", "std"}``."""
+    t1: dict[str, Any] = {}
+    for variant, by_budget in out.get("table1", {}).items():
+        for budget, by_suite in by_budget.items():
+            for suite in by_suite:
+                if (cell := PAPER_TABLE1.get(variant, {}).get(budget, {}).get(suite)) is not None:
+                    t1.setdefault(variant, {}).setdefault(budget, {})[suite] = {
+                        "mean": cell[0],
+                        "std": cell[1],
+                    }
+    t2: dict[str, Any] = {}
+    for variant, by_suite in out.get("table2", {}).items():
+        for suite in by_suite:
+            if (mean := PAPER_TABLE2.get(variant, {}).get(suite)) is not None:
+                t2.setdefault(variant, {})[suite] = {"mean": mean}
+    t3: dict[str, Any] = {}
+    for row, by_suite in out.get("table3", {}).items():
+        published = paper_table3(row)
+        for suite in by_suite:
+            if suite in published:
+                t3.setdefault(row, {})[suite] = {"mean": published[suite][0], "std": published[suite][1]}
+    return {"table1": t1, "table2": t2, "table3": t3}
+
+
 # --- markdown -------------------------------------------------------------------------------------
 
 

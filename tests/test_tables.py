@@ -7,7 +7,7 @@ from typing import Any
 
 from lbw.pipeline import AblationSpec, StepKind, bench_rows, expand
 from lbw.stats import Outcomes, cell_summary, paired_difference
-from lbw.tables import CellKey, comparison_pairs, markdown, tables
+from lbw.tables import CellKey, comparison_pairs, markdown, paper_cells, tables
 
 SPEC = AblationSpec(
     variants=["ego", "lbw", "lbw-late"],
@@ -152,3 +152,27 @@ def test_results_without_episodes_keep_mean_and_std_without_a_ci() -> None:
     assert out["table1"]["ego"]["10"]["nc-regular"] == {"mean": 33.3, "std": 0.0, "n": 2, "ci95": None}
     assert out["comparisons"] == []
     assert "| Ego | 33 ± 0 (n=2) / 24 ± 1 |" in markdown(out)
+
+
+def test_the_papers_numbers_stand_beside_the_cells_the_paper_has() -> None:
+    """Table 1 by variant, budget and suite; Table 2 by variant and Town03 suite; Table 3 only for
+    the paper's rows (late fusion on the hour with noise, with or without refurbishment); cells
+    the paper lacks (NC-Empty, a 20-minute budget, a noise-free refurbished row) get nothing."""
+    cell = {"mean": 50.0, "std": 0.0, "n": 3, "ci95": [40.0, 60.0]}
+    out = {
+        "table1": {"lbw-late": {"10": {"nc-regular": cell, "nc-empty": cell}, "20": {"ob": cell}}},
+        "table2": {"ego": {"t3-ob": cell}, "expert": {"t3-ob": cell}},
+        "table3": {
+            "lbw-late 60 min, noise 1 m, refurbish 0.5": {"t3-nc-dense": cell, "nc-empty": cell},
+            "lbw-late 60 min, noise 1 m": {"ob": cell},
+            "lbw-late 10 min, noise 0 m, refurbish 0.5": {"ob": cell},
+        },
+    }
+    assert paper_cells(out) == {
+        "table1": {"lbw-late": {"10": {"nc-regular": {"mean": 52, "std": 1}}}},
+        "table2": {"ego": {"t3-ob": {"mean": 60}}},
+        "table3": {
+            "lbw-late 60 min, noise 1 m, refurbish 0.5": {"t3-nc-dense": {"mean": 40, "std": 0}},
+            "lbw-late 60 min, noise 1 m": {"ob": {"mean": 86, "std": 1}},
+        },
+    }
