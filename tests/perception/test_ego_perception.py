@@ -24,7 +24,7 @@ def test_the_agent_perceives_as_its_training_data_was_perceived() -> None:
     drive = DriveConfig(town="Town01", minutes=0.1, seed=5, traffic=Traffic.REGULAR, lidar=coarse)
     data = read_dataset(collect(CollectConfig(drive=drive)).path)
     assert data.log.lidar_ranges.shape[1] == 90  # the drive perceived with it
-    model = train(TrainConfig(variant=Variant.EGO, sample_budget=32), data, device="cpu")
+    model = train(TrainConfig(variant=Variant.EGO, sample_budget=32), data)
     ckpt = load_checkpoint(model.checkpoint)
     assert EgoPerception.from_dict(ckpt.extra["perception"]) == EgoPerception(lidar=coarse)
     agent = LearnedAgent(ckpt)
