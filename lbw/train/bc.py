@@ -198,10 +198,11 @@ def _check_device(device: str) -> None:
 def usable_device(device: str) -> torch.device:
     """``device`` as torch's, refused with a clear error where this machine does not have it."""
     dev = torch.device(device)
-    if dev.type == "cuda" and not torch.cuda.is_available():
+    if dev.type != "cuda":
+        return dev
+    if not torch.cuda.is_available():
         raise ValueError(f"the model is to train on {device!r} but this machine has no CUDA device")
-    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
-        count = torch.cuda.device_count()
+    if dev.index is not None and dev.index >= (count := torch.cuda.device_count()):
         raise ValueError(f"the model is to train on {device!r} but this machine has {count} CUDA device(s)")
     return dev
 
