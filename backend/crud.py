@@ -28,6 +28,7 @@ from backend.errors import InvalidRequest
 from backend.models import (
     TERMINAL,
     Ablation,
+    AblationPublic,
     BenchRef,
     BenchResult,
     BenchResultPublic,
@@ -102,6 +103,16 @@ def job_public(session: Session, jobs: list[Job]) -> list[JobPublic]:
     return [JobPublic.model_validate(j, update={"deps": deps[row_id(j)]}) for j in jobs]
 
 
+def _jobs_public(session: Session, *where: Any, offset: int = 0, limit: int | None = None) -> list[JobPublic]:
+    """The jobs matching ``where`` as the API shows them, in id order. The rows are read as plain
+    columns and validated once as a list: ORM objects first cost twice as much, and these are the
+    reads the dashboard polls."""
+    page = select(*sa_inspect(Job).columns).where(*where).order_by(col(Job.id)).offset(offset).limit(limit)
+    rows = session.execute(page).mappings().all()
+    deps = queue.deps_of(session, [row["id"] for row in rows])
+    return _JOBS_PUBLIC.validate_python([{**row, "deps": deps[row["id"]]} for row in rows])
+
+
 def list_jobs(
     session: Session,
     *,
@@ -111,9 +122,7 @@ def list_jobs(
     limit: int = 100,
     offset: int = 0,
 ) -> JobsPublic:
-    """A page of the queue as the API shows it, with the total count. The rows are read as plain
-    columns and validated once as a list: ORM objects first cost twice as much, and this is the
-    read the dashboard polls."""
+    """A page of the queue as the API shows it, with the total count."""
     where = []
     if status is not None:
         where.append(col(Job.status) == status)
@@ -122,11 +131,24 @@ def list_jobs(
     if ablation is not None:
         where.append(col(Job.ablation_id) == ablation)
     total = session.exec(select(func.count()).select_from(Job).where(*where)).one()
-    page = select(*sa_inspect(Job).columns).where(*where).order_by(col(Job.id)).offset(offset).limit(limit)
-    rows = session.execute(page).mappings().all()
-    deps = queue.deps_of(session, [row["id"] for row in rows])
-    data = _JOBS_PUBLIC.validate_python([{**row, "deps": deps[row["id"]]} for row in rows])
-    return JobsPublic(data=data, count=total)
+    return JobsPublic(data=_jobs_public(session, *where, offset=offset, limit=limit), count=total)
+
+
+def ablations_public(session: Session, ablations: Sequence[Ablation]) -> list[AblationPublic]:
+    """The ablations as the API shows them, each with its own job and its steps' jobs, read in
+    one query for all of them (a paper preset is 257 jobs; a page of them used to be read and
+    validated ablation by ablation, as ORM objects)."""
+    ids = [row_id(a) for a in ablations]
+    by_ablation: dict[int, list[JobPublic]] = defaultdict(list)
+    for job in _jobs_public(session, col(Job.ablation_id).in_(ids)) if ids else []:
+        by_ablation[job.ablation_id].append(job)  # type: ignore[index]
+    out = []
+    for a in ablations:
+        jobs = by_ablation[row_id(a)]
+        parent = next(j for j in jobs if j.id == a.job_id)
+        steps = [j for j in jobs if j.id != a.job_id]
+        out.append(AblationPublic.model_validate(a, update={"job": parent, "jobs": steps}))
+    return out
 
 
 # --- ablations --------------------------------------------------------------------------------

@@ -78,11 +78,20 @@ def get(session: Session, job_id: int) -> Job:
     return get_row(session, Job, job_id, "job")
 
 
+_IN_CHUNK = 5_000  # ids per IN (...) list: far below any database's limit on bound parameters
+
+
 def deps_of(session: Session, job_ids: list[int]) -> dict[int, list[int]]:
     out: dict[int, list[int]] = {i: [] for i in job_ids}
-    rows = session.exec(select(JobDep).where(col(JobDep.job_id).in_(job_ids)).order_by(col(JobDep.dep_id)))
-    for dep in rows:
-        out[dep.job_id].append(dep.dep_id)
+    for start in range(0, len(job_ids), _IN_CHUNK):
+        chunk = job_ids[start : start + _IN_CHUNK]
+        rows = session.execute(
+            select(col(JobDep.job_id), col(JobDep.dep_id))
+            .where(col(JobDep.job_id).in_(chunk))
+            .order_by(col(JobDep.dep_id))
+        )
+        for job_id, dep_id in rows:
+            out[job_id].append(dep_id)
     return out
 
 

@@ -67,6 +67,39 @@ def test_an_ablation_becomes_jobs_with_dependencies(client) -> None:
     assert client.get("/api/health").json()["queue"]["queued"] > 4
 
 
+def test_a_page_of_ablations_is_read_in_a_few_queries_whatever_its_size(client, engine) -> None:
+    """The jobs page polls the newest ablations every 2 s, and a paper preset is 257 jobs: their
+    jobs and dependencies are read in one query each for the whole page, not ablation by ablation
+    (which cost 0.1 ms a job, 330 ms for 12 paper presets)."""
+    from sqlalchemy import event
+
+    statements: list[str] = []
+
+    def count(conn, cursor, statement, *args) -> None:
+        statements.append(statement)
+
+    def submit(seeds: int) -> dict:
+        return client.post("/api/ablations", json={"spec": {**TINY, "seeds": list(range(seeds))}}).json()
+
+    bodies = [submit(1), submit(3)]
+    event.listen(engine, "before_cursor_execute", count)
+    try:
+        listed = client.get("/api/ablations").json()
+        few = len(statements)
+        bodies.append(submit(4))
+        statements.clear()
+        more = client.get("/api/ablations").json()
+    finally:
+        event.remove(engine, "before_cursor_execute", count)
+    assert len(statements) == few <= 4, statements  # ablations, their jobs, the jobs' dependencies
+    assert [a["id"] for a in listed] == [b["id"] for b in bodies[1::-1]]
+    assert [a["id"] for a in more] == [b["id"] for b in bodies[::-1]]
+    for a, b in zip(more, bodies[::-1], strict=True):  # the same as each POST answered
+        assert a["job"]["id"] == b["job"]["id"]
+        assert [(j["id"], j["deps"]) for j in a["jobs"]] == [(j["id"], j["deps"]) for j in b["jobs"]]
+        assert all(j["ablation_id"] == a["id"] for j in a["jobs"])
+
+
 @pytest.mark.parametrize(
     "body, field",
     [

@@ -3,22 +3,14 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, status
-from sqlmodel import Session, col, select
+from sqlmodel import col, select
 
 from backend import crud
 from backend.api.deps import IdPath, Limit, Offset, SessionDep, SettingsDep, TokenDep, WriteSessionDep
 from backend.api.responses import errors
-from backend.models import Ablation, AblationCreate, AblationPublic, Job
+from backend.models import Ablation, AblationCreate, AblationPublic
 
 router = APIRouter(prefix="/ablations", tags=["ablations"])
-
-
-def _public(session: Session, ablation: Ablation) -> AblationPublic:
-    jobs = list(session.exec(select(Job).where(Job.ablation_id == ablation.id).order_by(col(Job.id))).all())
-    public = crud.job_public(session, jobs)
-    parent = next(j for j in public if j.id == ablation.job_id)
-    steps = [j for j in public if j.id != ablation.job_id]
-    return AblationPublic.model_validate(ablation, update={"job": parent, "jobs": steps})
 
 
 @router.post("", status_code=status.HTTP_202_ACCEPTED, dependencies=[TokenDep], responses=errors(401, 413))
@@ -33,7 +25,7 @@ def create_ablation(body: AblationCreate, session: WriteSessionDep, settings: Se
         max_attempts=settings.max_attempts,
         max_steps=settings.max_ablation_steps,
     )
-    public = _public(session, ablation)
+    public = crud.ablations_public(session, [ablation])[0]
     session.commit()
     return public
 
@@ -41,9 +33,9 @@ def create_ablation(body: AblationCreate, session: WriteSessionDep, settings: Se
 @router.get("")
 def list_ablations(session: SessionDep, limit: Limit = 50, offset: Offset = 0) -> list[AblationPublic]:
     rows = session.exec(select(Ablation).order_by(col(Ablation.id).desc()).offset(offset).limit(limit)).all()
-    return [_public(session, a) for a in rows]
+    return crud.ablations_public(session, rows)
 
 
 @router.get("/{ablation_id}", responses=errors(404))
 def get_ablation(ablation_id: IdPath, session: SessionDep) -> AblationPublic:
-    return _public(session, crud.get_ablation(session, ablation_id))
+    return crud.ablations_public(session, [crud.get_ablation(session, ablation_id)])[0]
