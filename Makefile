@@ -21,14 +21,16 @@ demo: $(STAMP)
 	$(BIN)/lbw sim-bench --town Town01 --traffic regular --seconds 60
 	$(BIN)/lbw expert --suite nc-regular --town Town02 --episodes 5
 
-# the default suite, then the dashboard in headless Chromium (without chromium they fail naming the
+# the default suite on TEST_WORKERS processes (pytest-xdist; 0 runs it in this one), then the
+# dashboard in headless Chromium, one test at a time (without chromium they fail naming the
 # install; LBW_SKIP_BROWSER_TESTS=1 skips them on purpose)
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 	$(BIN)/python -m pytest -q -m browser -rs
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
