@@ -79,6 +79,16 @@ def _record_drive(dataset: Path, ego_model: Path | None, bar: Progress) -> dict:
     }
 
 
+def _channel_counts(flag: str, text: str | None) -> tuple[int, ...] | None:
+    """``"8,12,24,48"`` -> ``(8, 12, 24, 48)``; TrainConfig checks the counts themselves."""
+    if text is None:
+        return None
+    try:
+        return tuple(int(w) for w in text.split(","))
+    except ValueError:
+        fail(f"{flag} takes comma-separated channel counts such as 8,12,24,48, got {text!r}")
+
+
 def train_cmd(
     variant: Annotated[str, typer.Option(help="ego | lbw | lbw-early | lbw-late")],
     data: Annotated[str, typer.Option(help="Dataset folder (or its key under runs/datasets)")],
@@ -130,6 +140,17 @@ def train_cmd(
             "slow each other down many times over"
         ),
     ] = None,
+    widths: Annotated[
+        str | None,
+        typer.Option(
+            help="Backbone channels at strides 2, 4, 8, 16, e.g. 8,12,24,48 (default 16,24,48,96); "
+            "narrower trains and drives faster and is another model"
+        ),
+    ] = None,
+    visibility_widths: Annotated[
+        str | None,
+        typer.Option(help="Late fusion's visibility-backbone channels (default 8,12,24,48)"),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Train a waypoint policy on a collection; the model lands in `runs/models/<hash>/` (reused
@@ -162,6 +183,8 @@ def train_cmd(
         "keep_stopped": keep_stopped,
         "threads": threads,
         "device": device,
+        "widths": _channel_counts("--widths", widths),
+        "visibility_widths": _channel_counts("--visibility-widths", visibility_widths),
     }  # the TrainConfig fields an ablation sets through spec.train, as they are given here
     options = {k: v for k, v in given.items() if v is not None and v != getattr(TrainConfig, k)}
     try:

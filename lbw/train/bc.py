@@ -75,6 +75,17 @@ class WatchedLoss(enum.StrEnum):
     MIN_OVER_COMMANDS = "min-over-commands"  # LAV: the best of the four heads
 
 
+def _widths(name: str, value: Any) -> tuple[int, ...]:
+    """Four positive channel counts as a tuple (a JSON list or a tuple given)."""
+    try:
+        widths = tuple(value)
+    except TypeError:
+        widths = ()
+    if len(widths) != 4 or not all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths):
+        raise ValueError(f"{name} must be 4 channel counts >= 1 (strides 2, 4, 8, 16), got {value!r}")
+    return widths
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     variant: Variant = Variant.LBW
@@ -109,8 +120,18 @@ class TrainConfig:
     # kernels, other sums), so the device is part of the key: a CUDA model never lands under the
     # key of the CPU model of the same config
     device: str = field(default="cpu", metadata=OMIT_DEFAULT)
+    # channels of the network's backbone at strides 2, 4, 8, 16, and of late fusion's own
+    # visibility backbone (ModelConfig). Narrower networks train and run faster
+    # (benchmarks/model_speed.py --candidate) and are other models: in the key unless the defaults
+    # (typed any length, so that a wrong count gets __post_init__'s message, not the validator's)
+    widths: tuple[int, ...] = field(default=ModelConfig.widths, metadata=OMIT_DEFAULT)
+    visibility_widths: tuple[int, ...] = field(
+        default=ModelConfig.visibility_widths, metadata=OMIT_DEFAULT
+    )
 
     def __post_init__(self) -> None:
+        for name in ("widths", "visibility_widths"):
+            object.__setattr__(self, name, _widths(name, getattr(self, name)))
         if self.refurbish is not None and not 0.0 <= self.refurbish <= 1.0:
             raise ValueError(f"refurbish beta must be in [0, 1], got {self.refurbish}")
         if self.refurbish is not None and self.variant == Variant.EGO:
@@ -133,7 +154,12 @@ class TrainConfig:
 
     def model_config(self, bev: BevConfig) -> ModelConfig:
         return ModelConfig.for_bev(
-            bev, fusion=self.variant.fusion, speed_input=self.speed_input, speed_head=self.speed_loss > 0
+            bev,
+            fusion=self.variant.fusion,
+            speed_input=self.speed_input,
+            speed_head=self.speed_loss > 0,
+            widths=self.widths,
+            visibility_widths=self.visibility_widths,
         )
 
     def ego_stage(self, init: str | None = None) -> TrainConfig:

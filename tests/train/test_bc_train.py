@@ -205,3 +205,37 @@ def test_the_device_keys_the_model_and_one_this_machine_lacks_is_refused(fake_da
     with pytest.raises(ValueError, match="this machine has no CUDA device"):
         train(TrainConfig(variant=Variant.EGO, device="cuda"), data)
     assert not bc.model_dir(keys["cuda"]).exists()
+
+
+def test_the_widths_key_the_model_and_build_the_network_and_bad_ones_are_refused() -> None:
+    """A narrower network is another model: its widths are in the key (the defaults keep the
+    keys made before the fields existed), reach the network, and can be set by an ablation."""
+    from lbw.ablation import AblationSpec
+    from lbw.pipeline import expand
+    from lbw.steps import TrainStep
+
+    data = _train_data()
+    default = TrainConfig(variant=Variant.LBW_LATE)
+    assert "widths" not in config_dict(default) and "visibility_widths" not in config_dict(default)
+    as_lists = TrainConfig(
+        variant=Variant.LBW_LATE, widths=[16, 24, 48, 96], visibility_widths=[8, 12, 24, 48]
+    )
+    assert model_key(as_lists, data, None) == model_key(default, data, None)  # a JSON list is the tuple
+    narrow = TrainConfig(variant=Variant.LBW_LATE, widths=[8, 12, 24, 48])
+    narrow_vis = TrainConfig(variant=Variant.LBW_LATE, visibility_widths=(4, 6, 12, 24))
+    keys = {model_key(c, data, None) for c in (default, narrow, narrow_vis)}
+    assert len(keys) == 3 and narrow.widths == (8, 12, 24, 48)
+    config = narrow_vis.model_config(BevConfig())
+    assert config.widths == ModelConfig.widths and config.visibility_widths == (4, 6, 12, 24)
+    small = parameter_count(WaypointNet(narrow.model_config(BevConfig())))
+    assert small < parameter_count(WaypointNet(default.model_config(BevConfig()))) / 2
+    for bad in ([8, 12, 24], [8, 12, 0, 48], [8, 12, 24.0, 48], [True, 12, 24, 48], "8,12,24,48", 8):
+        with pytest.raises(ValueError, match="widths must be 4 channel counts"):
+            TrainConfig(widths=bad)  # type: ignore[arg-type]
+    spec = AblationSpec(
+        variants=["lbw-late"], budgets=[10], suites=["dev-nc-regular"], train={"widths": [8, 12, 24, 48]}
+    )
+    trains = [s for s in expand(spec) if isinstance(s.config, TrainStep)]
+    assert trains and all(s.config.train_config().widths == (8, 12, 24, 48) for s in trains)
+    with pytest.raises(ValueError, match="widths"):
+        AblationSpec(variants=["lbw-late"], budgets=[10], train={"widths": [8, 12]})

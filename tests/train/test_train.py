@@ -278,7 +278,19 @@ def test_cli_train_json_and_errors(data, monkeypatch) -> None:
     assert no_gpu.exit_code == 2 and "this machine has no CUDA device" in no_gpu.output
     unknown = runner.invoke(app, [*args, "--device", "gpu"])
     assert unknown.exit_code == 2 and "unknown --device 'gpu'" in unknown.output
+    for flags, said in (
+        (["--widths", "8,12,24"], "widths must be 4 channel counts"),
+        (["--visibility-widths", "4,6,0,24"], "visibility_widths must be 4 channel counts"),
+        (["--widths", "8;12"], "--widths takes comma-separated channel counts"),
+    ):
+        refused = runner.invoke(app, [*args, *flags])
+        assert refused.exit_code == 2 and said in refused.output, (flags, refused.output)
     assert sorted((Path(summary["model"]).parent.parent).iterdir()) == models  # nothing written
+    narrow = runner.invoke(app, [*args, "--seed", "4", "--widths", "8,12,24,48", "--json"])
+    assert narrow.exit_code == 0, narrow.output
+    narrow_model = Path(json.loads(narrow.stdout.strip().splitlines()[-1])["model"])
+    assert narrow_model != Path(summary["model"])
+    assert load_checkpoint(narrow_model).config.widths == (8, 12, 24, 48)  # the bench builds it so
 
 
 def test_device_auto_picks_cuda_only_where_there_is_one() -> None:
