@@ -167,12 +167,10 @@ def submit_ablation(
     in an earlier job is recorded as succeeded (cached) and not rerun. A spec that cannot be
     expanded, or expands into more than ``max_steps`` steps, is refused (``InvalidRequest``)
     before anything is written."""
-    try:
-        steps = pipeline.expand(spec)
-    except ValueError as exc:  # a combination the fields allow one by one but a step refuses
+    try:  # PlanTooLarge, or a combination the fields allow one by one but a step refuses
+        steps = pipeline.expand(spec, max_steps)
+    except ValueError as exc:
         raise InvalidRequest("spec", str(exc)) from None
-    if max_steps is not None and len(steps) > max_steps:
-        raise InvalidRequest("spec", f"it expands into {len(steps)} steps; one ablation may have {max_steps}")
     dumped = spec.model_dump(mode="json")
     label = name or (f"preset {preset}" if preset else f"ablation of {len(steps)} steps")
     parent = queue.enqueue(

@@ -111,16 +111,27 @@ class Step:
 
 
 # -- expansion -------------------------------------------------------------------------------------
-def expand(spec: AblationSpec) -> list[Step]:
+class PlanTooLarge(ValueError):
+    """A spec expands into more steps than the caller allows (:func:`expand`'s ``max_steps``)."""
+
+
+def expand(spec: AblationSpec, max_steps: int | None = None) -> list[Step]:
     """The plan's steps in dependency order, each once. Town02 suites bench the Town01 models;
     Town03 suites bench each variant fine-tuned on the adaptation data from its model of the
     largest budget (Table 2), and each noisy or refurbished model fine-tuned the same way (Table
     3's Town03 half: the refurbished model's Town03 LbW labels are refurbished by the ego model
-    fine-tuned on the same data)."""
+    fine-tuned on the same data). With ``max_steps``, a plan of more steps is refused
+    (:class:`PlanTooLarge`) as soon as its step ``max_steps + 1`` is made: the largest spec the
+    schema allows would expand into millions of steps, minutes of work, before a later refusal."""
     steps: dict[str, Step] = {}
 
     def add(step: Step) -> str:
-        steps.setdefault(step.key, step)
+        if step.key not in steps:
+            if max_steps is not None and len(steps) >= max_steps:
+                raise PlanTooLarge(
+                    f"it expands into more than {max_steps} steps; one ablation may have {max_steps}"
+                )
+            steps[step.key] = step
         return step.key
 
     val = VALIDATION_STEP if spec.validate_models else None

@@ -125,9 +125,7 @@ class TrainConfig:
     # (benchmarks/model_speed.py --candidate) and are other models: in the key unless the defaults
     # (typed any length, so that a wrong count gets __post_init__'s message, not the validator's)
     widths: tuple[int, ...] = field(default=ModelConfig.widths, metadata=OMIT_DEFAULT)
-    visibility_widths: tuple[int, ...] = field(
-        default=ModelConfig.visibility_widths, metadata=OMIT_DEFAULT
-    )
+    visibility_widths: tuple[int, ...] = field(default=ModelConfig.visibility_widths, metadata=OMIT_DEFAULT)
 
     def __post_init__(self) -> None:
         for name in ("widths", "visibility_widths"):

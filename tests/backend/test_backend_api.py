@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -473,6 +474,25 @@ def test_an_ablation_may_not_expand_into_more_steps_than_the_cap(engine, runs) -
         r = c.post("/api/ablations", json={"spec": {**TINY, "seeds": [0, 1, 2]}})
         assert r.status_code == 422
         assert "expands into" in r.json()["message"] and "may have 5" in r.json()["message"]
+        assert _job_count(engine) == before
+    # the largest spec the schema allows (millions of steps) is refused without expanding it all
+    from lbw.bench.suites import SUITES
+
+    huge = {
+        **TINY,
+        "variants": ["ego", "lbw", "lbw-early", "lbw-late"],
+        "budgets": [1 + i for i in range(12)],
+        "seeds": list(range(32)),
+        "refurbish": [None, *(i / 10 for i in range(10))],
+        "wp_noise": [i / 10 for i in range(11)],
+        "suites": list(SUITES),
+    }
+    with _client(engine, runs) as c:
+        t0 = time.perf_counter()
+        r = c.post("/api/ablations", json={"spec": huge})
+        took = time.perf_counter() - t0
+        assert r.status_code == 422 and "more than 5000 steps" in r.json()["message"], r.text
+        assert took < 30, took  # about 2 s here; expanding it whole took minutes
         assert _job_count(engine) == before
 
 
