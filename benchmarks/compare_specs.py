@@ -45,7 +45,12 @@ def main() -> None:
     ap.add_argument("b", type=Path, help="spec B (JSON)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    specs = [AblationSpec.model_validate_json(p.read_text()) for p in (args.a, args.b)]
+    specs = []
+    for path in (args.a, args.b):
+        try:
+            specs.append(AblationSpec.model_validate_json(path.read_text()))
+        except (OSError, ValueError) as exc:  # pydantic's ValidationError is a ValueError
+            sys.exit(f"error: {path}: {exc}")
     (a, val_a), (b, val_b) = (_outcomes(s) for s in specs)
     rows: dict[str, Any] = {}
     for suite in a:

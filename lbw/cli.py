@@ -263,13 +263,13 @@ def ablate_cmd(
 
 @app.command("tables")
 def tables_cmd(
-    preset: Annotated[str | None, typer.Option(help="quick | paper")] = None,
+    preset: Annotated[str | None, typer.Option(help="small | quick | paper")] = None,
     spec: Annotated[Path | None, typer.Option(help="An ablation spec as a JSON file")] = None,
     out: Annotated[Path | None, typer.Option(help="Write the tables' JSON here")] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The tables of a finished ablation, from its stored artifacts alone (nothing runs): the
-    same artifacts give the same bytes. ``lbw tables --preset quick --out docs/results.json``."""
+    same artifacts give the same bytes. ``lbw tables --preset paper --out docs/results.json``."""
     from lbw.pipeline import expand, markdown, results_report, stored_results
 
     ablation = _ablation_spec(preset, spec)

@@ -221,7 +221,7 @@ def bench_cmd(
             "(true-route waypoints through the controller)"
         ),
     ],
-    suite: Annotated[str, typer.Option(help="nc-empty | nc-regular | nc-dense | ob | t3-...")],
+    suite: Annotated[str, typer.Option(help="nc-empty | nc-regular | nc-dense | ob | t3-... | dev-...")],
     seed: Annotated[int, typer.Option(help="Seed of the agent's perception noise")] = 0,
     town: Annotated[str | None, typer.Option(help="Town (default: the suite's test town)")] = None,
     episodes: Annotated[int | None, typer.Option(help="Run only the first N episodes")] = None,

@@ -130,6 +130,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name in ("widths", "visibility_widths"):
             object.__setattr__(self, name, _widths(name, getattr(self, name)))
+        if self.variant != Variant.LBW_LATE:  # only late fusion has that backbone: the same model
+            object.__setattr__(self, "visibility_widths", ModelConfig.visibility_widths)
         if self.refurbish is not None and not 0.0 <= self.refurbish <= 1.0:
             raise ValueError(f"refurbish beta must be in [0, 1], got {self.refurbish}")
         if self.refurbish is not None and self.variant == Variant.EGO:

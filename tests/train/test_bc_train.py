@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -225,6 +226,12 @@ def test_the_widths_key_the_model_and_build_the_network_and_bad_ones_are_refused
     narrow_vis = TrainConfig(variant=Variant.LBW_LATE, visibility_widths=(4, 6, 12, 24))
     keys = {model_key(c, data, None) for c in (default, narrow, narrow_vis)}
     assert len(keys) == 3 and narrow.widths == (8, 12, 24, 48)
+    for other in (Variant.EGO, Variant.LBW, Variant.LBW_EARLY):  # no visibility backbone: one model
+        plain = TrainConfig(variant=other)
+        assert model_key(replace(plain, visibility_widths=(4, 6, 12, 24)), data, None) == model_key(
+            plain, data, None
+        )
+    assert narrow_vis.ego_stage().visibility_widths == ModelConfig.visibility_widths
     config = narrow_vis.model_config(BevConfig())
     assert config.widths == ModelConfig.widths and config.visibility_widths == (4, 6, 12, 24)
     small = parameter_count(WaypointNet(narrow.model_config(BevConfig())))
