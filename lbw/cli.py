@@ -211,7 +211,7 @@ def ablate_cmd(
         try:
             emit(predict(steps, measured_rates(runs_dir()), workers), as_json)
         except RatesError as exc:
-            fail(f"{exc} in {runs_dir()}: run a smaller plan there first (e.g. --preset quick)")
+            fail(f"{exc} in {runs_dir()}: run a smaller plan there first (e.g. --preset small)")
         return
     start = time.perf_counter()
     with progress_bar() as bar:

@@ -145,8 +145,19 @@ def _seconds(step: Step, rates: Rates) -> float:
 
 def estimate(steps: list[Step], rates: Rates, workers: int) -> dict[str, Any]:
     """``{"hours": H, "parts": {...}}``: the plan's predicted wall hours on ``workers`` workers
-    and, per kind of step, the steps and their CPU hours. Steps whose artifact exists count 0."""
-    seconds = {s.key: 0.0 if is_done(s) else _seconds(s, rates) for s in steps}
+    and, per kind of step, the steps and their CPU hours. Steps whose artifact exists count 0.
+    A rate the plan needs and ``rates`` lacks is a :class:`RatesError` naming every one missing,
+    so that one smaller run can measure them all."""
+    seconds: dict[str, float] = {}
+    missing: list[str] = []
+    for s in steps:
+        try:
+            seconds[s.key] = 0.0 if is_done(s) else _seconds(s, rates)
+        except RatesError as exc:
+            if str(exc) not in missing:
+                missing.append(str(exc))
+    if missing:
+        raise RatesError("; ".join(missing))
     parts: dict[str, dict[str, float]] = {}
     for kind in StepKind:
         mine = [s for s in steps if s.kind == kind]

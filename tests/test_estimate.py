@@ -116,14 +116,19 @@ def test_what_is_missing_from_the_rates_is_named(tmp_path, monkeypatch) -> None:
         "benches": 0,
     }
     steps = expand(AblationSpec.model_validate(TINY))
-    with pytest.raises(RatesError, match="no stored dense-traffic dataset"):
+    with pytest.raises(RatesError) as raised:
         estimate(steps, empty, 2)
-    out = CliRunner().invoke(app, ["ablate", "--spec", _spec_file(tmp_path), "--estimate", "--json"])
-    assert (
-        out.exit_code == 2
-        and "no stored dense-traffic dataset" in out.output
-        and "--preset quick" in out.output
+    named = (  # every rate the plan needs, in one message: one smaller run measures them all
+        "no stored dense-traffic dataset",
+        "no stored model",
+        "no stored bench of the model",
+        "no stored bench of the expert",
+        "no stored bench of the oracle",
     )
+    assert all(n in str(raised.value) for n in named), raised.value
+    out = CliRunner().invoke(app, ["ablate", "--spec", _spec_file(tmp_path), "--estimate", "--json"])
+    text = " ".join(out.output.split())  # rich folds long lines
+    assert out.exit_code == 2 and all(n in text for n in named) and "--preset small" in text, out.output
 
 
 def test_the_cli_prints_the_estimate(tmp_path, monkeypatch) -> None:
