@@ -68,20 +68,20 @@ def main() -> None:
     plan = expand(PRESETS[args.preset])
     if not args.runs.is_dir():
         sys.exit(f"error: no runs folder at {args.runs}")
-    try:
-        cases = what_if(measured_rates(args.runs))
-        for rates in cases.values():
-            estimate(plan, rates, args.workers)  # a rate the plan needs and the folder lacks
+    try:  # RatesError: a rate the plan needs and the folder lacks
+        estimates = {
+            name: estimate(plan, r, args.workers) for name, r in what_if(measured_rates(args.runs)).items()
+        }
     except RatesError as exc:
         sys.exit(f"error: {exc} in {args.runs}: run a smaller plan there first (e.g. --preset small)")
-    rows = {}
-    for name, rates in cases.items():
-        e = estimate(plan, rates, args.workers)
-        rows[name] = {
+    rows = {
+        name: {
             "hours": e["hours"],
             "cpu_hours": e["cpu_hours"],
-            **{part: v["cpu_hours"] for part, v in e["parts"].items()},
+            **{p: v["cpu_hours"] for p, v in e["parts"].items()},
         }
+        for name, e in estimates.items()
+    }
     if args.json:
         print(json.dumps({"preset": args.preset, "workers": args.workers, "rows": rows}, indent=1))
         return
